@@ -1,0 +1,20 @@
+"""Body models behind one interface: ``AnnyBody`` (embedded default) and ``SMPLBody`` (user files)."""
+
+from avh.body.base import BodyModel, BodyOutput, apply_global, check_pose
+
+__all__ = ["BodyModel", "BodyOutput", "apply_global", "check_pose", "load_body"]
+
+
+def load_body(name: str = "anny", **kwargs) -> BodyModel:
+    """Construct a body model by name: ``"anny"`` or ``"smpl"`` (``model_path=``, ``uv_path=``)."""
+    from avh.errors import AvhError
+
+    if name == "anny":
+        from avh.body.anny import AnnyBody
+
+        return AnnyBody(**kwargs)
+    if name == "smpl":
+        from avh.body.smpl import SMPLBody
+
+        return SMPLBody(**kwargs)
+    raise AvhError(f"unknown body model {name!r}: use 'anny' or 'smpl'")

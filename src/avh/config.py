@@ -1,0 +1,51 @@
+"""Presets: named sets of overrides for the stage configs.
+
+Each stage keeps its config dataclass beside its code (fields with docstrings, defaults = the paper's
+values); a preset overrides some fields per stage. ``paper`` is the paper's setting (1024² maps,
+fc 32, latent 1024, 500 epochs); ``cpu`` trades resolution, network size and epochs so that the whole
+pipeline runs in minutes on two CPU cores.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, TypeVar
+
+from avh.errors import AvhError
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {
+        "bake": {"resolution": 1024},
+        "model": {"fc": 32, "latent": 1024, "resolution": 1024, "hidden": 256},
+        "train": {"epochs": 500, "batch_size": 8, "lr": 0.00131, "gamma": 0.99},
+        "select": {"train": 100, "val": 10},
+    },
+    "cpu": {
+        "bake": {"resolution": 256},
+        "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256},
+        "train": {"epochs": 40, "batch_size": 8, "lr": 0.00131, "gamma": 0.99},
+        "select": {"train": 40, "val": 8},
+    },
+}
+
+C = TypeVar("C")
+
+
+def preset_names() -> list[str]:
+    return list(PRESETS)
+
+
+def stage_config(cls: type[C], stage: str, preset: str | None = None, **overrides: Any) -> C:
+    """Build ``cls`` from its defaults, then the preset's values for ``stage``, then ``overrides``
+    (``None`` values in ``overrides`` are ignored, so CLI options can pass through unset)."""
+    values: dict[str, Any] = {}
+    if preset is not None:
+        if preset not in PRESETS:
+            raise AvhError(f"unknown preset {preset!r}: choose one of {', '.join(PRESETS)}")
+        values.update(PRESETS[preset].get(stage, {}))
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = set(values) - names
+    if unknown:
+        raise AvhError(f"{cls.__name__} has no field(s) {', '.join(sorted(unknown))}")
+    return cls(**values)
