@@ -1,0 +1,1 @@
+"""Geometry: meshes, UV-space queries and the ray-casting engine."""
