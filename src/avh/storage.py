@@ -59,3 +59,46 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"cannot write {type(value).__name__} as JSON")
+
+
+def write_exr(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write an (H, W) or (H, W, 3) float map as a ZIP-compressed float32 EXR ("Y" or "RGB"), atomically."""
+    import OpenEXR
+
+    array = np.ascontiguousarray(array, dtype=np.float32)
+    channels = {"Y": array} if array.ndim == 2 else {"RGB": array}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with atomic_path(path) as tmp:
+        OpenEXR.File(header, channels).write(str(tmp))
+
+
+def read_exr(path: str | os.PathLike) -> np.ndarray:
+    """Read an EXR written by :func:`write_exr`: (H, W) or (H, W, 3) float32."""
+    import OpenEXR
+
+    channels = OpenEXR.File(str(path)).channels()
+    name = "Y" if "Y" in channels else "RGB"
+    return np.asarray(channels[name].pixels, dtype=np.float32)
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write a uint8 (H, W) gray or (H, W, 3) RGB image as PNG, atomically."""
+    import cv2
+
+    array = np.asarray(array, np.uint8)
+    image = cv2.cvtColor(array, cv2.COLOR_RGB2BGR) if array.ndim == 3 else array
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), image):
+            raise OSError(f"{path}: could not write PNG")
+
+
+def read_png(path: str | os.PathLike) -> np.ndarray:
+    """Read a PNG as uint8 (H, W) gray or (H, W, 3) RGB."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        from avh.errors import AvhError
+
+        raise AvhError(f"{path}: not a readable PNG")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB) if image.ndim == 3 else image

@@ -1,0 +1,99 @@
+"""Texel → surface: where each texel of a square map lies on a mesh, through the mesh's UV layout.
+
+Texel (i, j) of an R × R map (row 0 at the top) has its centre at u = (j + ½)/R, v = 1 − (i + ½)/R
+(DESIGN.md §2). The layout is rasterised once, by casting one ray per texel centre along −z onto the
+flat mesh (u, v, 0); the result is a sparse matrix that interpolates any per-vertex quantity (positions
+of the posed or registered mesh, normals, visibility) at every texel inside the layout. It depends only
+on the topology and UVs, so it is built once per body model and reused for every frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from avh.geometry.engine import RayEngine
+
+
+@dataclass
+class TexelMap:
+    """The texels of an R × R map that a UV layout covers, and where they lie on the mesh."""
+
+    resolution: int
+    face: np.ndarray
+    """(R, R) int64 face under each texel centre, -1 outside the layout."""
+    bary: np.ndarray
+    """(R, R, 3) float32 barycentric weights of that face's corners (0 outside)."""
+    matrix: sp.csr_matrix
+    """(N, V) float32 interpolation matrix: row k = the k-th valid texel (row-major order), weights over
+    mesh vertices."""
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(R, R) bool: texel inside the layout."""
+        return self.face >= 0
+
+    @property
+    def texels(self) -> np.ndarray:
+        """(N,) flat (row-major) indices of the valid texels, in the order of ``matrix``'s rows."""
+        return np.flatnonzero(self.face.ravel() >= 0)
+
+    @property
+    def texel_faces(self) -> np.ndarray:
+        """(N,) face of each valid texel."""
+        return self.face.ravel()[self.texels]
+
+    def sample(self, values: np.ndarray) -> np.ndarray:
+        """Interpolate per-vertex ``values`` (V,) or (V, k) at the valid texels: (N,) or (N, k) float32."""
+        return np.asarray(self.matrix @ np.asarray(values, np.float32), dtype=np.float32)
+
+    def image(self, values: np.ndarray, fill: float = 0.0) -> np.ndarray:
+        """Scatter per-valid-texel ``values`` (N, ...) into an (R, R, ...) image, ``fill`` elsewhere."""
+        values = np.asarray(values)
+        out = np.full((self.resolution * self.resolution, *values.shape[1:]), fill, dtype=values.dtype)
+        out[self.texels] = values
+        return out.reshape(self.resolution, self.resolution, *values.shape[1:])
+
+
+def texel_centres(height: int, width: int | None = None) -> np.ndarray:
+    """(H, W, 2) float32 UV of every texel centre of an H × W image (W = H by default)."""
+    width = width or height
+    u = (np.arange(width, dtype=np.float32) + 0.5) / width
+    v = 1.0 - (np.arange(height, dtype=np.float32) + 0.5) / height
+    uu, vv = np.meshgrid(u, v)
+    return np.stack([uu, vv], axis=-1)
+
+
+def rasterize_uv(
+    uv: np.ndarray, uv_faces: np.ndarray, height: int, width: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Face (H, W) int64 (-1 outside) and barycentrics (H, W, 3) float32 under each texel centre of an
+    H × W image (W = H by default)."""
+    width = width or height
+    flat = np.zeros((len(uv), 3), np.float32)
+    flat[:, :2] = uv
+    engine = RayEngine(flat, uv_faces)
+    centres = texel_centres(height, width).reshape(-1, 2)
+    origins = np.concatenate([centres, np.ones((len(centres), 1), np.float32)], axis=1)
+    directions = np.broadcast_to(np.array([0.0, 0.0, -1.0], np.float32), origins.shape)
+    hits = engine.cast(origins, directions)
+    bary = np.where(hits.hit[:, None], hits.bary, 0.0).astype(np.float32)
+    return hits.face.reshape(height, width), bary.reshape(height, width, 3)
+
+
+def texel_map(
+    uv: np.ndarray, uv_faces: np.ndarray, faces: np.ndarray, n_vertices: int, resolution: int
+) -> TexelMap:
+    """Rasterise a mesh's UV layout (``uv``, ``uv_faces``) at ``resolution`` and build the interpolation
+    matrix onto its vertices (``faces`` index them; ``uv_faces`` and ``faces`` share the face order)."""
+    face, bary = rasterize_uv(uv, uv_faces, resolution)
+    flat_face = face.ravel()
+    texels = np.flatnonzero(flat_face >= 0)
+    f = flat_face[texels]
+    rows = np.repeat(np.arange(len(texels)), 3)
+    cols = np.asarray(faces, np.int64)[f].ravel()
+    data = bary.reshape(-1, 3)[texels].ravel()
+    matrix = sp.csr_matrix((data, (rows, cols)), shape=(len(texels), n_vertices), dtype=np.float32)
+    return TexelMap(resolution=resolution, face=face, bary=bary, matrix=matrix)
