@@ -6,8 +6,9 @@ texels around the layout; texels beyond the band copy their nearest band or layo
 once per layout), as DESIGN.md §7 measured: Telea's cost grows with the number of hole texels.
 
 Pitfall (DESIGN.md §3): on float32 input ``cv2.inpaint`` is off by ~1 whatever the data's scale, and it
-refuses 3-channel float. Float maps are therefore scaled to the uint16 range one channel at a time, and
-NaNs zeroed; uint8 RGB goes in directly. Known texels are returned unchanged (never quantised).
+refuses 3-channel float. Maps are therefore scaled to the uint16 range one channel at a time, and NaNs
+zeroed. 8-bit RGB takes the same path: given uint8 directly, Telea truncates at every ring it fills
+and drifts by up to one level per ring. Known texels are returned unchanged (never quantised).
 """
 
 from __future__ import annotations
@@ -44,30 +45,28 @@ class Inpainter:
         """Fill every texel of ``image`` (R, R) or (R, R, C), float or uint8, that is not ``known``.
 
         ``known`` (R, R) bool marks texels with a value (a subset of the layout)."""
+        if image.dtype == np.uint8:
+            filled = self(image.astype(np.float32), known)
+            return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
         known = np.asarray(known, bool) & self.valid
-        out = np.array(image, copy=True)
+        out = np.array(image, dtype=np.float32 if image.dtype != np.float64 else np.float64, copy=True)
         if not known.any():
             out[...] = 0
             return out
         shape = out.shape
         flat = out.reshape(shape[0] * shape[1], -1)
-        if np.issubdtype(out.dtype, np.floating):
-            flat[~np.isfinite(flat)] = 0
+        flat[~np.isfinite(flat)] = 0
         # Texels beyond the band first take their nearest known value, so that Telea near the band's
         # outer edge sees plausible values rather than zeros.
         flat[self._far] = flat[nearest_source(known)[self._far]]
         holes = self.region & ~known
         mask = holes.astype(np.uint8)
-        if out.dtype == np.uint8:
-            filled = cv2.inpaint(out, mask, self.radius, cv2.INPAINT_TELEA).reshape(flat.shape)
-            flat[holes.ravel()] = filled[holes.ravel()]
-        else:
-            for c in range(flat.shape[1]):
-                flat[holes.ravel(), c] = self._telea_float(flat[:, c].reshape(shape[:2]), known, mask)[holes]
+        for c in range(flat.shape[1]):
+            flat[holes.ravel(), c] = self._telea(flat[:, c].reshape(shape[:2]), known, mask)[holes]
         flat[self._far] = flat[self._far_source]
         return out
 
-    def _telea_float(self, channel: np.ndarray, known: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def _telea(self, channel: np.ndarray, known: np.ndarray, mask: np.ndarray) -> np.ndarray:
         lo, hi = float(channel[known].min()), float(channel[known].max())
         scale = (hi - lo) / 65535.0 if hi > lo else 1.0
         q = np.clip(np.rint((channel - lo) / scale), 0, 65535).astype(np.uint16)
