@@ -1,0 +1,160 @@
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from avh.bake.correspond import BOTH_POS, CASES
+from avh.bake.frame import BakeConfig, BakeError, atlas_lookup, bake_frame, prepare_layout, write_frame
+from avh.errors import AvhError
+from avh.geometry.mesh import Mesh
+from avh.geometry.primitives import uv_sphere
+from avh.geometry.uv import rasterize_uv
+from avh.storage import read_exr, read_png
+
+BODY_RADIUS = 0.95
+
+
+@pytest.fixture(scope="module")
+def body() -> Mesh:
+    return uv_sphere(32, 64, BODY_RADIUS)
+
+
+@pytest.fixture(scope="module")
+def layout(body):
+    return prepare_layout(body, BakeConfig(resolution=64))
+
+
+def _truth(layout, body):
+    """Twin s of every valid texel and the true displacement (scan radius − |s|) along the radius."""
+    s = layout.texels.sample(body.vertices)
+    u = s / np.linalg.norm(s, axis=1, keepdims=True)
+    return s, u - s
+
+
+@pytest.mark.parametrize("register", [False, True])
+def test_sphere_onto_smaller_sphere(scan_sphere, direction_color, body, layout, register):
+    cfg = BakeConfig(resolution=64, register=register)
+    maps = bake_frame(body, scan_sphere, layout, cfg)
+    tm = layout.texels
+    s, truth = _truth(layout, body)
+    d = maps.displacement.reshape(-1, 3)[tm.texels]
+    err = np.linalg.norm(d - truth, axis=1)
+    assert np.linalg.norm(truth, axis=1).mean() == pytest.approx(1 - BODY_RADIUS, abs=2e-3)
+    assert err.mean() < 5e-4 and err.max() < 2e-3  # faceting of the two lat-long spheres
+    color = maps.texture.reshape(-1, 3)[tm.texels].astype(float)
+    x = s + d
+    expected = direction_color(x / np.linalg.norm(x, axis=1, keepdims=True))
+    assert np.abs(color - expected).mean() < 0.5 and np.abs(color - expected).max() <= 3
+    st = maps.stats
+    assert st["cases"]["both_pos"] == st["valid_texels"]  # +n hits the scan, −n its far (negative) side
+    assert set(st["cases"]) == set(CASES) and BOTH_POS == CASES.index("both_pos")
+    assert maps.valid.sum() == st["valid_texels"]
+    assert (maps.confidence[~maps.valid] == 0).all() and (maps.visibility_w[~maps.valid] == 0).all()
+    assert np.allclose(maps.visibility_w[maps.valid], 1.0)  # a convex body sees the whole hemisphere
+    kappa = maps.confidence[maps.valid]
+    if register:
+        # M^R lies on the scan: δ ≈ 1, normals agree, both spheres fully visible.
+        assert kappa.mean() > 0.95 and st["coverage_0.5"] == 1.0
+        assert st["registration"]["distance_after_mm"] < 0.05 * st["registration"]["distance_before_mm"]
+    else:
+        # κ = δ = 1 − 0.05 / (diagonal / 50) with the diagonal of the fit's bounding box.
+        clip = np.linalg.norm(body.vertices.max(0) - body.vertices.min(0)) / 50
+        assert kappa.mean() == pytest.approx(1 - (1 - BODY_RADIUS) / clip, abs=0.02)
+    assert np.isfinite(maps.displacement).all() and maps.displacement.dtype == np.float32
+    assert set(st["seconds"]) >= {"register", "correspond", "visibility_scan", "inpaint", "total"}
+
+
+def test_atlas_lookup_near_chart_borders_ignores_the_background():
+    # One triangular chart in a 16 x 16 atlas: chart texels green, the background magenta.
+    uv = np.array([[0.1, 0.1], [0.9, 0.1], [0.1, 0.9]], np.float32)
+    uv_faces = np.array([[0, 1, 2]])
+    tex = np.empty((16, 16, 3), np.uint8)
+    tex[:] = [255, 0, 255]
+    inside = rasterize_uv(uv, uv_faces, 16)[0] >= 0
+    tex[inside] = [0, 200, 0]
+    rng = np.random.default_rng(0)
+    b = rng.dirichlet([0.3, 0.3, 0.3], size=2000)  # many points close to the edges
+    query = b @ uv
+    got = atlas_lookup(tex, uv, uv_faces, query)
+    assert (got == [0, 200, 0]).all()
+    # Interior bilinear lookups interpolate: halfway between two texel centres of a gradient.
+    grad = np.zeros((16, 16, 3), np.uint8)
+    grad[..., 0] = (np.arange(16) * 10)[None, :]
+    full = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
+    got = atlas_lookup(grad, full, np.array([[0, 1, 2], [0, 2, 3]]), np.array([[5.0 / 16, 0.5]]))
+    assert got[0, 0] == 45  # between texel 4 (40) and 5 (50)
+
+
+def test_write_frame_round_trip(tmp_path, scan_sphere, body, layout):
+    cfg = BakeConfig(resolution=64, register=False)
+    maps = bake_frame(body, scan_sphere, layout, cfg)
+    write_frame(maps, tmp_path / "000000", cfg)
+    folder = tmp_path / "000000"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "confidence.exr",
+        "displacement.exr",
+        "stats.json",
+        "texture.png",
+        "valid.png",
+        "visibility_w.exr",
+    ]
+    assert np.array_equal(read_png(folder / "texture.png"), maps.texture)
+    assert np.array_equal(read_exr(folder / "displacement.exr"), maps.displacement)
+    assert np.array_equal(read_exr(folder / "confidence.exr"), maps.confidence)
+    assert np.array_equal(read_exr(folder / "visibility_w.exr"), maps.visibility_w)
+    assert np.array_equal(read_png(folder / "valid.png") > 0, maps.valid)
+    stats = json.loads((folder / "stats.json").read_text())
+    assert stats["ok"] and stats["config"]["resolution"] == 64 and stats["config"]["visibility_rays"] == 64
+
+
+def _broken(scan: Mesh, what: str) -> tuple[Mesh, Mesh | None]:
+    s = dataclasses.replace(scan)
+    body = None
+    if what == "no texture":
+        s.texture = None
+    elif what == "no uv":
+        s.uv = None
+    elif what == "quads":
+        s.faces = np.concatenate([s.faces, s.faces[:, :1]], axis=1)
+    elif what == "nan":
+        s.vertices = s.vertices.copy()
+        s.vertices[5] = np.nan
+    elif what == "degenerate":
+        s.faces = s.faces.copy()
+        s.faces[: len(s.faces) // 10, 2] = s.faces[: len(s.faces) // 10, 1]
+    elif what == "empty":
+        s.vertices = np.zeros((0, 3), np.float32)
+        s.faces = np.zeros((0, 3), np.int64)
+    elif what == "far":
+        s.vertices = s.vertices + np.float32([0.5, 0, 0])
+    elif what == "body vertices":
+        body = uv_sphere(16, 32, BODY_RADIUS)
+    return s, body
+
+
+@pytest.mark.parametrize(
+    "what, reason",
+    [
+        ("no texture", "scan has no texture or UVs"),
+        ("no uv", "scan has no texture or UVs"),
+        ("quads", "scan has non-triangle faces"),
+        ("nan", "scan has faces with NaN"),
+        ("degenerate", r"scan has 10\.0% degenerate"),
+        ("empty", "scan is empty"),
+        ("far", "scan is far from its fit"),
+        ("body vertices", "body mesh has 482 vertices, its layout 1986"),
+    ],
+)
+def test_broken_input_fails_with_its_reason(scan_sphere, body, layout, what, reason):
+    scan, other_body = _broken(scan_sphere, what)
+    with pytest.raises(BakeError, match=reason) as info:
+        bake_frame(other_body or body, scan, layout, BakeConfig(resolution=64))
+    assert isinstance(info.value, AvhError)
+
+
+def test_a_few_degenerate_faces_are_tolerated(scan_sphere, body, layout):
+    scan = dataclasses.replace(scan_sphere, faces=scan_sphere.faces.copy())
+    scan.faces[:10, 2] = scan.faces[:10, 1]
+    maps = bake_frame(body, scan, layout, BakeConfig(resolution=64, register=False))
+    assert maps.stats["matched"] > 0.99
