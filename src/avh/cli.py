@@ -36,11 +36,15 @@ def body_info(
 
     kwargs = {} if model == "anny" else {"model_path": model_path, "uv_path": uv_path}
     body = load_body(model, **kwargs)
-    typer.echo(f"{body.name}: {body.n_vertices} vertices, {len(body.faces)} triangles, "
-               f"{len(body.uv)} UV coordinates, up axis {body.up_axis}, shape dim {body.shape_dim}")
+    typer.echo(
+        f"{body.name}: {body.n_vertices} vertices, {len(body.faces)} triangles, "
+        f"{len(body.uv)} UV coordinates, up axis {body.up_axis}, shape dim {body.shape_dim}"
+    )
     for i, (joint, smpl) in enumerate(zip(body.joint_names, body.smpl_names, strict=True)):
         parent = body.joint_parents[i]
-        typer.echo(f"  {i:2d} {joint:<14} SMPL {smpl:<12} parent {body.joint_names[parent] if parent >= 0 else '-'}")
+        typer.echo(
+            f"  {i:2d} {joint:<14} SMPL {smpl:<12} parent {body.joint_names[parent] if parent >= 0 else '-'}"
+        )
 
 
 def main() -> None:

@@ -2,7 +2,7 @@ import numpy as np
 
 from avh.geometry.mesh import uniform_laplacian, vertex_normals, weld
 from avh.geometry.primitives import sphere_direction, uv_sphere
-from avh.geometry.uv import rasterize_uv, texel_centres, texel_map
+from avh.geometry.uv import rasterize_uv, texel_centres, texel_map, uv_coverage
 
 
 def _square(lo: float = 0.25, hi: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
@@ -67,3 +67,14 @@ def test_uniform_laplacian_kills_constants_and_linear_functions_on_a_grid():
     f = (2 * x + 3 * y).ravel().astype(float)
     interior = ((x > 0) & (x < k - 1) & (y > 0) & (y < k - 1)).ravel()
     assert np.abs((lap @ f)[interior]).max() < 1e-5
+
+
+def test_uv_coverage_matches_exact_rasterisation():
+    rng = np.random.default_rng(0)
+    uv = rng.random((300, 2)).astype(np.float32)  # overlapping triangles, thin gaps
+    faces = rng.integers(0, 300, (100, 3))
+    sphere = uv_sphere(12, 24)
+    for uvs, f in [(uv, faces), (sphere.uv, sphere.uv_faces), (sphere.uv * 0.5 + 0.2, sphere.uv_faces)]:
+        for h, w in [(64, 64), (37, 91)]:
+            exact = rasterize_uv(uvs, f, h, w)[0] >= 0
+            assert np.array_equal(uv_coverage(uvs, f, h, w), exact)

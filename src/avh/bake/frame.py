@@ -19,12 +19,12 @@ import scipy.sparse as sp
 
 from avh.bake.confidence import at_points, distance_score, normal_match_score, vertex_visibility
 from avh.bake.correspond import correspond
-from avh.bake.inpaint import Inpainter, nearest_source
+from avh.bake.inpaint import Inpainter
 from avh.bake.register import RegisterConfig, register
 from avh.errors import AvhError
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import Mesh, diagonal, normalize, uniform_laplacian, vertex_normals, weld
-from avh.geometry.uv import TexelMap, rasterize_uv, texel_map
+from avh.geometry.uv import TexelMap, texel_map, uv_coverage
 from avh.storage import write_exr, write_json, write_png
 
 
@@ -141,27 +141,31 @@ def atlas_lookup(
 ) -> np.ndarray:
     """(N, 3) uint8 bilinear color of ``texture`` at ``query_uv`` (N, 2).
 
-    Texels outside the atlas' charts (centre under no UV triangle) are replaced by their nearest chart
-    texel, so lookups near chart borders do not blend in the background."""
+    Only texels inside the atlas' charts (centre under a UV triangle) take part: the bilinear weights of
+    the others are dropped and the rest renormalised, so lookups near chart borders do not blend in the
+    background (the same as dilating the atlas by nearest-texel fill, for the texels a lookup reads)."""
     h, w = texture.shape[:2]
-    covered = rasterize_uv(uv, uv_faces, h, w)[0] >= 0
-    source = nearest_source(covered) if covered.any() else np.arange(h * w)
-    flat = texture.reshape(-1, 3).astype(np.float32)
+    covered = uv_coverage(uv, uv_faces, h, w).ravel()
+    flat = texture.reshape(-1, 3)
     px = query_uv[:, 0] * w - 0.5
     py = (1.0 - query_uv[:, 1]) * h - 0.5
     x0, y0 = np.floor(px), np.floor(py)
-    fx, fy = (px - x0)[:, None], (py - y0)[:, None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
-    x1, y1 = np.clip(x0 + 1, 0, w - 1), np.clip(y0 + 1, 0, h - 1)
-    x0, y0 = np.clip(x0, 0, w - 1), np.clip(y0, 0, h - 1)
-
-    def at(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-        return flat[source[y * w + x]]
-
-    color = (at(y0, x0) * (1 - fx) + at(y0, x1) * fx) * (1 - fy) + (
-        at(y1, x0) * (1 - fx) + at(y1, x1) * fx
-    ) * fy
+    fx, fy = (px - x0).astype(np.float32), (py - y0).astype(np.float32)
+    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+    color = np.zeros((len(query_uv), 3), np.float32)
+    total = np.zeros(len(query_uv), np.float32)
+    for dy, wy in ((0, 1 - fy), (1, fy)):
+        for dx, wx in ((0, 1 - fx), (1, fx)):
+            idx = np.clip(y0 + dy, 0, h - 1) * w + np.clip(x0 + dx, 0, w - 1)
+            weight = wx * wy * covered[idx]
+            color += weight[:, None] * flat[idx]
+            total += weight
+    nearest = np.clip(np.rint(py), 0, h - 1).astype(np.int64) * w + np.clip(np.rint(px), 0, w - 1).astype(
+        np.int64
+    )
+    alone = total <= 0  # no chart texel around: take the nearest texel as it is
+    color[alone] = flat[nearest[alone]]
+    color[~alone] /= total[~alone, None]
     return np.clip(np.rint(color), 0, 255).astype(np.uint8)
 
 

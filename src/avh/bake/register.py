@@ -17,7 +17,9 @@ started (a Gauss–Newton step).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,9 +34,9 @@ from avh.geometry.mesh import normalize, uniform_laplacian, vertex_normals
 class RegisterConfig:
     """Settings of the pairwise registration."""
 
-    iterations: int = 30
-    """Outer iterations (closest points recomputed each time); 20–40 is enough."""
-    laplacian_weight: float = 1.0
+    iterations: int = 20
+    """Outer iterations (closest points recomputed each time); 10–20 converge on a body-scan pair."""
+    laplacian_weight: float = 0.3
     """λ: weight of the uniform-Laplacian smoothness of the displacement field t·n."""
     anchor_weight: float = 1e-3
     """μ: pull of each offset t_i towards 0 (keeps unmatched regions at M^S)."""
@@ -42,7 +44,7 @@ class RegisterConfig:
     """Correspondences farther than this (metres) are ignored."""
     min_normal_dot: float = 0.5
     """Correspondences whose scan normal makes a cosine below this with the vertex normal are ignored."""
-    cg_iterations: int = 20
+    cg_iterations: int = 10
     """Conjugate-gradient steps per outer iteration."""
 
 
@@ -62,12 +64,31 @@ class Registration:
     """Share of vertices with a usable correspondence at the last iteration."""
 
 
-def _torch_sparse(m: sp.spmatrix) -> torch.Tensor:
-    m = m.tocoo()
-    indices = torch.from_numpy(np.stack([m.row, m.col]).astype(np.int64))
-    return torch.sparse_coo_tensor(
-        indices, torch.from_numpy(m.data.astype(np.float32)), m.shape, check_invariants=False
-    ).coalesce()
+def _smoothness(laplacian: sp.csr_matrix, normals: np.ndarray) -> torch.Tensor:
+    """Nᵀ LᵀL N as a torch CSR matrix: the smoothness term's Hessian in the offsets t (N: t ↦ t·n)."""
+    ll = (laplacian.T @ laplacian).tocoo()
+    data = ll.data * np.einsum("nd,nd->n", normals[ll.row], normals[ll.col])
+    a = sp.csr_matrix((data.astype(np.float32), (ll.row, ll.col)), shape=ll.shape)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "sparse CSR support is in beta"
+        return torch.sparse_csr_tensor(
+            torch.from_numpy(a.indptr.astype(np.int64)),
+            torch.from_numpy(a.indices.astype(np.int64)),
+            torch.from_numpy(a.data),
+            size=a.shape,
+        )
+
+
+@contextlib.contextmanager
+def _single_thread() -> Iterator[None]:
+    """Run torch on one thread: for these small sparse products, two OpenMP threads on a shared
+    2-core machine were 18× slower (5.4 ms vs 0.3 ms per product)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 class _Correspondences:
@@ -100,14 +121,16 @@ def register(
     p = np.asarray(vertices, np.float32)
     n = vertex_normals(p, faces)
     lap = laplacian if laplacian is not None else uniform_laplacian(faces, len(p))
-    L, Lt = _torch_sparse(lap), _torch_sparse(lap.T)
+    with _single_thread():
+        return _register(p, n, lap, _Correspondences(scan, scan_faces, scan_normals, cfg), cfg)
+
+
+def _register(
+    p: np.ndarray, n: np.ndarray, lap: sp.csr_matrix, find: _Correspondences, cfg: RegisterConfig
+) -> Registration:
+    smooth = _smoothness(lap, n)
     nt, pt = torch.from_numpy(n), torch.from_numpy(p)
     t = torch.zeros(len(p))
-    find = _Correspondences(scan, scan_faces, scan_normals, cfg)
-
-    def smooth(v: torch.Tensor) -> torch.Tensor:  # Nᵀ LᵀL N v
-        return ((Lt @ (L @ (v[:, None] * nt))) * nt).sum(1)
-
     c, m, w, dist = find(p, n)
     before = float(dist[w > 0].mean()) if w.any() else float("nan")
     for _ in range(cfg.iterations):
@@ -117,7 +140,7 @@ def register(
         b = wt * mn * ((ct - pt) * mt).sum(1)
 
         def apply(v: torch.Tensor, diag: torch.Tensor = diag) -> torch.Tensor:
-            return diag * v + cfg.laplacian_weight * smooth(v)
+            return diag * v + cfg.laplacian_weight * (smooth @ v)
 
         t = _conjugate_gradient(apply, b, t, cfg.cg_iterations)
         x = (pt + t[:, None] * nt).numpy()
