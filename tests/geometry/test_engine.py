@@ -46,10 +46,9 @@ def test_closest_points_on_sphere():
 def test_occluded_respects_range():
     v, f = _quad(z=1.0)
     engine = RayEngine(v, f)
-    o = np.zeros((2, 3), np.float32)
-    d = np.array([[0, 0, 1.0], [0, 0, -1.0]], np.float32)
-    assert engine.occluded(o, d).tolist() == [True, False]
-    assert engine.occluded(o, d, t_far=0.5).tolist() == [False, False]
+    rays = np.array([[0, 0, 0, 0, 0, 1.0], [0, 0, 0, 0, 0, -1.0]], np.float32)
+    assert engine.occluded(rays).tolist() == [True, False]
+    assert engine.occluded(rays, t_far=0.5).tolist() == [False, False]
 
 
 @pytest.mark.parametrize("cosine, mean_z", [(False, 0.5), (True, 2.0 / 3.0)])

@@ -218,6 +218,7 @@ def bake_frame(
             "distance_before_mm": reg.distance_before * 1000,
             "distance_after_mm": reg.distance_after * 1000,
             "matched": reg.matched,
+            "iterations": reg.iterations,
         }
     else:
         vr = vs
@@ -257,11 +258,11 @@ def bake_frame(
     delta = distance_score(matches.distance, cfg.distance_clip * fit_diagonal)
     nms = normal_match_score(n, matches.normal)
     kappa = np.where(ok, v * w * delta * nms, 0.0).astype(np.float32)
+    terms = {name: float(x[ok].mean()) for name, x in (("v", v), ("w", w), ("delta", delta), ("nms", nms))}
     lap("confidence")
 
     known = tm.image(ok, fill=False)
-    texture = layout.inpainter(tm.image(colors), known)
-    displacement_map = layout.inpainter(tm.image(displacement), known)
+    texture, displacement_map = layout.inpainter.fill([tm.image(colors), tm.image(displacement)], known)
     lap("inpaint")
 
     times["total"] = round(time.perf_counter() - start, 4)
@@ -272,6 +273,7 @@ def bake_frame(
         "mean_confidence": float(kappa.mean()),
         "coverage_0.5": float(np.mean(kappa >= 0.5)),
         "matched": float(ok.mean()),
+        "mean_terms_matched": terms,
         "cases": matches.counts(),
         "mean_match_distance_mm": float(matches.distance[ok].mean() * 1000),
         "registration": reg_stats,

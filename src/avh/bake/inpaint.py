@@ -45,12 +45,20 @@ class Inpainter:
         """Fill every texel of ``image`` (R, R) or (R, R, C), float or uint8, that is not ``known``.
 
         ``known`` (R, R) bool marks texels with a value (a subset of the layout)."""
-        if image.dtype == np.uint8:
-            filled = self(image.astype(np.float32), known)
-            return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+        return self.fill([image], known)[0]
+
+    def fill(self, images: list[np.ndarray], known: np.ndarray) -> list[np.ndarray]:
+        """:meth:`__call__` for several maps with the same ``known`` texels."""
         known = np.asarray(known, bool) & self.valid
-        out = np.array(image, dtype=np.float32 if image.dtype != np.float64 else np.float64, copy=True)
-        if not known.any():
+        source = nearest_source(known)[self._far] if known.any() else None
+        return [self._fill(image, known, source) for image in images]
+
+    def _fill(self, image: np.ndarray, known: np.ndarray, source: np.ndarray | None) -> np.ndarray:
+        if image.dtype == np.uint8:
+            filled = self._fill(image.astype(np.float32), known, source)
+            return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+        out = np.array(image, dtype=np.float64 if image.dtype == np.float64 else np.float32, copy=True)
+        if source is None:
             out[...] = 0
             return out
         shape = out.shape
@@ -58,7 +66,7 @@ class Inpainter:
         flat[~np.isfinite(flat)] = 0
         # Texels beyond the band first take their nearest known value, so that Telea near the band's
         # outer edge sees plausible values rather than zeros.
-        flat[self._far] = flat[nearest_source(known)[self._far]]
+        flat[self._far] = flat[source]
         holes = self.region & ~known
         mask = holes.astype(np.uint8)
         for c in range(flat.shape[1]):

@@ -46,6 +46,8 @@ class RegisterConfig:
     """Correspondences whose scan normal makes a cosine below this with the vertex normal are ignored."""
     cg_iterations: int = 10
     """Conjugate-gradient steps per outer iteration."""
+    tolerance: float = 1e-5
+    """Stop early once no vertex moved more than this (metres) in an iteration."""
 
 
 @dataclass
@@ -62,6 +64,8 @@ class Registration:
     """Mean distance of the matched vertices of M^R to the scan."""
     matched: float
     """Share of vertices with a usable correspondence at the last iteration."""
+    iterations: int
+    """Iterations run (fewer than configured when it converged)."""
 
 
 def _smoothness(laplacian: sp.csr_matrix, normals: np.ndarray) -> torch.Tensor:
@@ -133,7 +137,8 @@ def _register(
     t = torch.zeros(len(p))
     c, m, w, dist = find(p, n)
     before = float(dist[w > 0].mean()) if w.any() else float("nan")
-    for _ in range(cfg.iterations):
+    done = 0
+    for done in range(1, cfg.iterations + 1):
         ct, mt, wt = torch.from_numpy(c), torch.from_numpy(m), torch.from_numpy(w)
         mn = (mt * nt).sum(1)
         diag = wt * mn * mn + cfg.anchor_weight
@@ -142,9 +147,13 @@ def _register(
         def apply(v: torch.Tensor, diag: torch.Tensor = diag) -> torch.Tensor:
             return diag * v + cfg.laplacian_weight * (smooth @ v)
 
-        t = _conjugate_gradient(apply, b, t, cfg.cg_iterations)
+        t_new = _conjugate_gradient(apply, b, t, cfg.cg_iterations)
+        step = float((t_new - t).abs().max())
+        t = t_new
         x = (pt + t[:, None] * nt).numpy()
         c, m, w, dist = find(x, n)
+        if step < cfg.tolerance:
+            break
     after = float(dist[w > 0].mean()) if w.any() else float("nan")
     return Registration(
         vertices=(pt + t[:, None] * nt).numpy(),
@@ -152,6 +161,7 @@ def _register(
         distance_before=before,
         distance_after=after,
         matched=float(w.mean()),
+        iterations=done,
     )
 
 

@@ -88,11 +88,9 @@ class RayEngine:
             point=closest,
         )
 
-    def occluded(
-        self, origins: np.ndarray, directions: np.ndarray, t_near: float = 0.0, t_far: float = np.inf
-    ) -> np.ndarray:
-        """(N,) bool: whether each ray meets the surface between ``t_near`` and ``t_far``."""
-        rays = np.concatenate([np.asarray(origins, np.float32), np.asarray(directions, np.float32)], axis=-1)
+    def occluded(self, rays: np.ndarray, t_near: float = 0.0, t_far: float = np.inf) -> np.ndarray:
+        """(...) bool: whether each ray (..., 6) = (origin, direction) meets the surface between
+        ``t_near`` and ``t_far``."""
         return self._scene.test_occlusions(_f32(rays), tnear=t_near, tfar=t_far).numpy()
 
 
@@ -126,7 +124,7 @@ def hemisphere_visibility(
     n_rays: int = 64,
     cosine: bool = False,
     offset: float = 1e-4,
-    chunk: int = 65536,
+    chunk: int = 32768,
 ) -> np.ndarray:
     """(N,) float32 share of ``n_rays`` hemisphere rays around each normal that escape the surface.
 
@@ -134,19 +132,14 @@ def hemisphere_visibility(
     it. Points with a zero normal get 0."""
     dirs = fibonacci_hemisphere(n_rays, cosine)
     normals = np.asarray(normals, np.float32)
-    valid = np.linalg.norm(normals, axis=1) > 0.5
+    points = np.asarray(points, np.float32)
     out = np.zeros(len(points), np.float32)
     for start in range(0, len(points), chunk):
-        sl = slice(start, start + chunk)
-        n = normals[sl]
+        n = normals[start : start + chunk]
         t1, t2 = tangent_frames(n)
-        d = (
-            dirs[None, :, 0:1] * t1[:, None]
-            + dirs[None, :, 1:2] * t2[:, None]
-            + dirs[None, :, 2:3] * n[:, None]
-        )
-        o = np.broadcast_to((np.asarray(points[sl], np.float32) + offset * n)[:, None], d.shape)
-        occ = engine.occluded(o, d)
-        out[sl] = 1.0 - occ.sum(axis=1, dtype=np.float32) / n_rays
-    out[~valid] = 0.0
+        rays = np.empty((len(n), n_rays, 6), np.float32)
+        np.matmul(dirs, np.stack([t1, t2, n], axis=1), out=rays[..., 3:])
+        rays[..., :3] = (points[start : start + chunk] + offset * n)[:, None]
+        out[start : start + chunk] = 1.0 - engine.occluded(rays).sum(axis=1, dtype=np.float32) / n_rays
+    out[np.linalg.norm(normals, axis=1) < 0.5] = 0.0
     return out
