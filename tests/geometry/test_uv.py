@@ -78,3 +78,11 @@ def test_uv_coverage_matches_exact_rasterisation():
         for h, w in [(64, 64), (37, 91)]:
             exact = rasterize_uv(uvs, f, h, w)[0] >= 0
             assert np.array_equal(uv_coverage(uvs, f, h, w), exact)
+
+
+def test_texel_map_leaves_out_excluded_faces():
+    uv, f = _square()
+    tm = texel_map(uv, f, f, 4, 32, exclude_faces=np.array([True, False]))
+    full = texel_map(uv, f, f, 4, 32)
+    assert set(np.unique(tm.face)) == {-1, 1}
+    assert tm.valid.sum() == (full.face == 1).sum() and tm.matrix.shape[0] == tm.valid.sum()

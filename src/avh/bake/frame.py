@@ -74,12 +74,15 @@ class BakeLayout:
     n_vertices: int
 
 
-def prepare_layout(body: Mesh, config: BakeConfig | None = None) -> BakeLayout:
-    """The texel map, inpainter and Laplacian of a body model's topology and UV layout."""
+def prepare_layout(
+    body: Mesh, config: BakeConfig | None = None, exclude_faces: np.ndarray | None = None
+) -> BakeLayout:
+    """The texel map, inpainter and Laplacian of a body model's topology and UV layout (any posed
+    vertices will do). Texels on ``exclude_faces`` (F,) bool are left out of the layout."""
     cfg = config or BakeConfig()
     if body.uv is None or body.uv_faces is None:
         raise BakeError("body mesh has no UV layout")
-    tm = texel_map(body.uv, body.uv_faces, body.faces, len(body.vertices), cfg.resolution)
+    tm = texel_map(body.uv, body.uv_faces, body.faces, len(body.vertices), cfg.resolution, exclude_faces)
     return BakeLayout(
         texels=tm,
         inpainter=Inpainter(tm.valid, cfg.inpaint_radius, cfg.inpaint_band),

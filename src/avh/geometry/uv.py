@@ -85,11 +85,23 @@ def rasterize_uv(
 
 
 def texel_map(
-    uv: np.ndarray, uv_faces: np.ndarray, faces: np.ndarray, n_vertices: int, resolution: int
+    uv: np.ndarray,
+    uv_faces: np.ndarray,
+    faces: np.ndarray,
+    n_vertices: int,
+    resolution: int,
+    exclude_faces: np.ndarray | None = None,
 ) -> TexelMap:
     """Rasterise a mesh's UV layout (``uv``, ``uv_faces``) at ``resolution`` and build the interpolation
-    matrix onto its vertices (``faces`` index them; ``uv_faces`` and ``faces`` share the face order)."""
+    matrix onto its vertices (``faces`` index them; ``uv_faces`` and ``faces`` share the face order).
+
+    Texels on faces flagged in ``exclude_faces`` (F,) bool (e.g. anny's tongue and eyeballs) count as
+    outside the layout."""
     face, bary = rasterize_uv(uv, uv_faces, resolution)
+    if exclude_faces is not None:
+        dropped = (face >= 0) & np.asarray(exclude_faces, bool)[np.maximum(face, 0)]
+        face[dropped] = -1
+        bary[dropped] = 0.0
     flat_face = face.ravel()
     texels = np.flatnonzero(flat_face >= 0)
     f = flat_face[texels]
