@@ -138,7 +138,8 @@ def _register(
     c, m, w, dist = find(p, n)
     before = float(dist[w > 0].mean()) if w.any() else float("nan")
     done = 0
-    for done in range(1, cfg.iterations + 1):
+    while done < cfg.iterations:
+        done += 1
         ct, mt, wt = torch.from_numpy(c), torch.from_numpy(m), torch.from_numpy(w)
         mn = (mt * nt).sum(1)
         diag = wt * mn * mn + cfg.anchor_weight
