@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
 
 from avh.errors import AvhError
@@ -40,21 +39,14 @@ def body_info(
                f"{len(body.uv)} UV coordinates, up axis {body.up_axis}, shape dim {body.shape_dim}")
     for i, (joint, smpl) in enumerate(zip(body.joint_names, body.smpl_names, strict=True)):
         parent = body.joint_parents[i]
-        typer.echo(f"  {i:2d} {joint:<14} SMPL {smpl:<12} parent {body.joint_names[parent] if parent >= 0 else '-'}")
+        parent_name = body.joint_names[parent] if parent >= 0 else "-"
+        typer.echo(f"  {i:2d} {joint:<14} SMPL {smpl:<12} parent {parent_name}")
 
 
 def main() -> None:
-    """Entry point: run the app, turning :class:`AvhError` into one line on stderr and exit code 2."""
+    """Entry point: Typer handles usage errors; an :class:`AvhError` becomes one line and exit code 2."""
     try:
-        app(standalone_mode=False)
+        app()
     except AvhError as exc:
         typer.echo(f"avh: error: {exc}", err=True)
         sys.exit(2)
-    except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    except (click.Abort, KeyboardInterrupt):
-        typer.echo("avh: aborted", err=True)
-        sys.exit(130)

@@ -50,6 +50,8 @@ class BodyModel(Protocol):
     """SMPL's name for each joint of ``joint_names``."""
     skinning_weights: np.ndarray
     """(V, J) linear-blend-skinning weights over ``joint_names``; rows sum to 1."""
+    valid_faces: np.ndarray
+    """(F,) bool: faces whose UV islands are valid texels (the skin; not e.g. eyeballs or tongue)."""
     shape_dim: int
 
     @property

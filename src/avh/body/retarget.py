@@ -1,0 +1,108 @@
+"""Retarget SMPL poses onto :class:`~avh.body.anny.AnnyBody`, so any SMPL motion drives the default avatar.
+
+Three differences are bridged:
+
+- **Axes.** SMPL is Y up, front +Z, left +X; anny is Z up, front −Y, left +X: ``C`` (+90° about X)
+  maps SMPL vectors to anny's, and a rotation ``R`` becomes ``C R Cᵀ``.
+- **Rest pose.** SMPL rests in a T-pose, anny in an A-pose with slightly bent elbows. For each arm
+  joint, ``O_c`` is the smallest rotation that turns anny's rest bone direction into the T-pose
+  direction (±X); the anny rotation of joint c with parent p is then ``D_c = O_pᵀ R_c O_c``, so that
+  each anny bone points where the SMPL bone points. ``O`` is the identity for the legs and spine,
+  which rest alike in both models. Angles between bones are kept: a 90° SMPL elbow is a 90° anny elbow.
+- **Root.** Global rotation ``C R Cᵀ``; translation chosen so that anny's pelvis lands where SMPL's
+  pelvis is (in anny's axes). SMPL's rest pelvis offset comes from the user's SMPL model when one is
+  given, else from ``SMPL_MEAN_PELVIS``, an approximation of it (a few millimetres off per body).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import roma
+import torch
+
+from avh.body.anny import SMPL_JOINTS, SMPL_PARENTS, AnnyBody
+from avh.body.base import BodyModel
+from avh.body.motion import Motion
+
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+"""SMPL (Y up, front +Z) → anny (Z up, front −Y) axes: +90° about X."""
+
+SMPL_MEAN_PELVIS = np.array([0.0, -0.22, 0.03])
+"""Approximate rest pelvis of SMPL's models in their own frame (metres, Y up), used when no SMPL model is
+given to compute it from the motion's betas."""
+
+_ARM_CHAINS = {
+    # SMPL joint: (anny bone whose head starts the direction, bone whose head ends it)
+    "shoulder": ("upperarm", "lowerarm"),
+    "elbow": ("lowerarm", "hand"),
+    "wrist": ("hand", "middle_01"),
+    "hand": ("middle_01", "middle_03"),
+}
+
+
+def rest_offsets(body: AnnyBody) -> np.ndarray:
+    """(24, 3, 3) ``O_c`` per SMPL joint: anny rest direction → T-pose direction, identity off the arms."""
+    heads = body.rest_bone_heads()
+    offsets = np.repeat(np.eye(3)[None], len(SMPL_JOINTS), axis=0)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        suffix = side[0]
+        for joint, (start, end) in _ARM_CHAINS.items():
+            direction = heads[f"{end}_{suffix}"] - heads[f"{start}_{suffix}"]
+            target = np.array([sign, 0.0, 0.0])
+            offsets[SMPL_JOINTS.index(f"{side}_{joint}")] = _rotation_between(direction, target)
+    return offsets
+
+
+def retarget_pose(body: AnnyBody, smpl_pose: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """SMPL body pose (T, 23, 3) axis-angle → AnnyBody pose (T, 23, 3)."""
+    pose = torch.as_tensor(np.asarray(smpl_pose), dtype=torch.float64)
+    conv = torch.as_tensor(Y_UP_TO_Z_UP)
+    offsets = torch.as_tensor(rest_offsets(body))
+    rot = conv @ roma.rotvec_to_rotmat(pose) @ conv.T  # (T, 23, 3, 3) in anny axes
+    child = offsets[1:]
+    parent = offsets[SMPL_PARENTS[1:]]
+    anny_rot = parent.transpose(-1, -2) @ rot @ child
+    return roma.rotmat_to_rotvec(anny_rot).to(body.dtype)
+
+
+def retarget_motion(motion: Motion, body: AnnyBody, smpl: BodyModel | None = None) -> Motion:
+    """An SMPL :class:`Motion` → the same motion for ``body`` (its root frame, ``rotation_center`` origin)."""
+    pelvis_local = _smpl_rest_pelvis(motion, smpl)
+    rot_smpl = roma.rotvec_to_rotmat(torch.as_tensor(motion.global_rotation, dtype=torch.float64)).numpy()
+    trans = np.asarray(motion.translation, dtype=np.float64)
+    if motion.rotation_center == "pelvis":  # SMPL-native: rotation about the pelvis, then trans
+        pelvis_world = pelvis_local[None] + trans
+    else:  # EasyMocap: rotation about the model origin, then Th
+        pelvis_world = rot_smpl @ pelvis_local + trans
+    conv = Y_UP_TO_Z_UP
+    rot_anny = conv @ rot_smpl @ conv.T
+    anny_pelvis = body.rest_bone_heads()["pelvis"].astype(np.float64)
+    translation = pelvis_world @ conv.T - rot_anny @ anny_pelvis
+    return Motion(
+        poses=retarget_pose(body, motion.poses).numpy().astype(np.float32),
+        global_rotation=roma.rotmat_to_rotvec(torch.as_tensor(rot_anny)).numpy().astype(np.float32),
+        translation=translation.astype(np.float32),
+        betas=None,
+        fps=motion.fps,
+        rotation_center="origin",
+        source=motion.source,
+    )
+
+
+def _smpl_rest_pelvis(motion: Motion, smpl: BodyModel | None) -> np.ndarray:
+    if smpl is None:
+        return SMPL_MEAN_PELVIS
+    betas = None if motion.betas is None else torch.as_tensor(motion.betas, dtype=torch.float32)
+    joints = smpl.forward(torch.zeros(1, len(smpl.pose_joints), 3), betas).joints
+    return joints[0, 0].detach().double().numpy()
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction ``a`` to direction ``b``."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    sin, cos = np.linalg.norm(axis), float(np.dot(a, b))
+    if sin < 1e-12:
+        return np.eye(3)  # parallel; the antiparallel case does not occur for anny's arms
+    return roma.rotvec_to_rotmat(torch.as_tensor(axis / sin * np.arctan2(sin, cos))).numpy()
