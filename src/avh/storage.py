@@ -59,3 +59,63 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"cannot write {type(value).__name__} as JSON")
+
+
+def write_exr(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write an (H, W) or (H, W, 3) float32 map as ZIP-compressed EXR ("Y" or "RGB" channels)."""
+    import OpenEXR
+
+    array = np.ascontiguousarray(array, dtype=np.float32)
+    if array.ndim == 3 and array.shape[2] == 1:
+        array = array[:, :, 0]
+    if array.ndim not in (2, 3) or (array.ndim == 3 and array.shape[2] != 3):
+        raise ValueError(f"EXR maps are (H, W) or (H, W, 3), got {array.shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with atomic_path(path) as tmp, OpenEXR.File(header, {"Y" if array.ndim == 2 else "RGB": array}) as exr:
+        exr.write(str(tmp))
+
+
+def read_exr(path: str | os.PathLike) -> np.ndarray:
+    """Read a map written by :func:`write_exr`: (H, W) or (H, W, 3) float32."""
+    import OpenEXR
+
+    from avh.errors import AvhError
+
+    try:
+        with OpenEXR.File(str(path)) as exr:
+            channels = exr.channels()
+            name = "RGB" if "RGB" in channels else "Y" if "Y" in channels else None
+            if name is None:
+                raise AvhError(f"{path}: EXR has channels {sorted(channels)}, expected RGB or Y")
+            return np.asarray(channels[name].pixels, dtype=np.float32)
+    except (OSError, RuntimeError) as exc:
+        raise AvhError(f"{path}: cannot read EXR ({exc})") from None
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write an (H, W) or (H, W, 3) uint8 image (RGB order) as PNG."""
+    import cv2
+
+    array = np.asarray(array)
+    if array.dtype != np.uint8:
+        raise ValueError(f"PNG images are uint8, got {array.dtype}")
+    bgr = array[:, :, ::-1] if array.ndim == 3 else array
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(bgr)):
+            raise OSError(f"{path}: cannot write PNG")
+
+
+def read_png(path: str | os.PathLike) -> np.ndarray:
+    """Read an 8-bit image (PNG or JPEG) as (H, W) gray or (H, W, 3) RGB uint8."""
+    import cv2
+
+    from avh.errors import AvhError
+
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise AvhError(f"{path}: missing or not a readable image")
+    if image.dtype != np.uint8:
+        raise AvhError(f"{path}: expected an 8-bit image, got {image.dtype}")
+    if image.ndim == 3:
+        image = image[:, :, 2::-1] if image.shape[2] >= 3 else image[:, :, 0]
+    return np.ascontiguousarray(image)
