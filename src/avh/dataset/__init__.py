@@ -1,0 +1,1 @@
+"""Training data: frame selection (quality filter, k-means over poses) and the dataset of baked maps."""
