@@ -119,7 +119,9 @@ def select_frames(
     poses = np.asarray(poses)
     frame_ids = list(frame_ids)
     if poses.ndim != 3 or poses.shape[2] != 3 or len(poses) != len(frame_ids):
-        raise AvhError(f"poses must be (N, J, 3) with one frame id each, got {poses.shape}, {len(frame_ids)} ids")
+        raise AvhError(
+            f"poses must be (N, J, 3) with one frame id each, got {poses.shape} and {len(frame_ids)} ids"
+        )
     features = pose_features(poses, config.features)
     rejected: list[int] = []
     train = _pick(cluster_poses(features, config.train, config.seed), frame_ids, is_good, rejected)
