@@ -64,3 +64,16 @@ def test_bad_input():
         select_frames(poses, range(50), SelectConfig(train=10, val=10, gap=30))
     with pytest.raises(AvhError, match="features"):
         pose_features(np.zeros((3, 23, 3)), "quaternion")
+
+
+def test_selection_covers_pose_space_better_than_uniform_sampling(tmp_path):
+    from avh.dataset.coverage import coverage_stats, plot_coverage
+
+    poses = _capture_poses()
+    rows = np.array(select_frames(poses, range(len(poses)), SelectConfig(train=40, val=0)).train)
+    features = pose_features(poses)
+    stats = coverage_stats(features, rows)
+    assert stats["selection_max"] < stats["uniform_max"]
+    assert stats["selection_mean"] < stats["uniform_mean"]
+    assert plot_coverage(features, rows, tmp_path / "coverage.png") == stats
+    assert (tmp_path / "coverage.png").stat().st_size > 10_000
