@@ -54,7 +54,8 @@ def plot_coverage(features: np.ndarray, selected_rows: np.ndarray, path: str | P
                                 (selected_rows, "tab:red", "k-means selection")):
         d = np.sort(nearest_selected_distance(features, rows))
         ax1.plot(d, np.linspace(0, 1, len(d)), c=colour, label=label)
-    ax1.set(title="Distance to the nearest selected pose", xlabel="feature distance", ylabel="share of frames")
+    ax1.set(title="Distance to the nearest selected pose", xlabel="feature distance",
+            ylabel="share of frames")
     ax1.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     with atomic_path(path) as tmp:
