@@ -60,15 +60,12 @@ class SMPLBody:
         dtype: torch.dtype = torch.float32,
     ) -> None:
         model_file = _resolve(
-            model_path, MODEL_ENV,
-            f"SMPL needs its model file (SMPL_NEUTRAL.pkl or an .npz of the same arrays). {_WHERE}; pass "
-            f"the model with --model-path or the environment variable {MODEL_ENV}",
+            model_path, MODEL_ENV, "SMPL model file (SMPL_NEUTRAL.pkl, or an .npz of the same arrays)",
+            "--model-path",
         )  # fmt: skip
         uv_file = _resolve(
-            uv_path, UV_ENV,
-            f"SMPL needs its UV layout OBJ (smpl_uv.obj, from SMPL's UV download). {_WHERE}; pass it "
-            f"with --uv-path or the environment variable {UV_ENV}",
-        )  # fmt: skip
+            uv_path, UV_ENV, "SMPL UV layout OBJ (smpl_uv.obj, from SMPL's UV download)", "--uv-path"
+        )
         arrays = _check_model(_read_model(model_file), model_file)
         n_shape = arrays["shapedirs"].shape[2]
         if not 1 <= num_betas <= n_shape:
@@ -185,15 +182,17 @@ class SMPLBody:
         return self._j_template + torch.einsum("jcb,nb->njc", self._j_shapedirs, betas)
 
 
-def _resolve(path: str | os.PathLike | None, env: str, needed: str) -> Path:
+def _resolve(path: str | os.PathLike | None, env: str, what: str, option: str) -> Path:
     """The given path, else the environment variable's; an AvhError saying what is needed otherwise."""
+    how = f"{_WHERE}; pass it with {option} or the environment variable {env}"
+    origin = ""
+    if path is None and os.environ.get(env):
+        path, origin = os.environ[env], f" (from {env})"
     if path is None:
-        path = os.environ.get(env) or None
-    if path is None:
-        raise AvhError(f"{needed} (none given)")
+        raise AvhError(f"no {what} given. {how}")
     path = Path(path).expanduser()
     if not path.is_file():
-        raise AvhError(f"{needed} ({path} not found)")
+        raise AvhError(f"{what} not found: {path}{origin}. {how}")
     return path
 
 
