@@ -54,9 +54,11 @@ class Motion:
     def __post_init__(self) -> None:
         where = f"{self.source}: " if self.source is not None else ""
         self.poses = _float_array(self.poses, "poses", where)
-        frames = self.poses.shape[0]
-        if self.poses.ndim != 3 or self.poses.shape[1:] != (N_POSE_JOINTS, 3) or frames == 0:
+        if self.poses.ndim != 3 or self.poses.shape[1:] != (N_POSE_JOINTS, 3):
             raise AvhError(f"{where}poses must have shape (T, {N_POSE_JOINTS}, 3), got {self.poses.shape}")
+        frames = self.poses.shape[0]
+        if frames == 0:
+            raise AvhError(f"{where}the motion has no frames")
         self.global_rotation = _float_array(self.global_rotation, "global rotation", where, (frames, 3))
         self.translation = _float_array(self.translation, "translation", where, (frames, 3))
         if self.betas is not None:
@@ -152,7 +154,7 @@ def read_amass(path: str | os.PathLike) -> Motion:
         raise AvhError(f"{path}: not an AMASS motion: missing 'poses' (or 'root_orient' and 'pose_body')")
     if "trans" not in data:
         raise AvhError(f"{path}: not an AMASS motion: missing 'trans'")
-    body = body.reshape(len(body), -1, 3)
+    body = body.reshape(len(body), body.shape[1] // 3, 3)
     if body.shape[1] < N_POSE_JOINTS:
         body = np.concatenate([body, np.zeros((len(body), N_POSE_JOINTS - body.shape[1], 3))], axis=1)
     fps = np.asarray(data.get("mocap_framerate", data.get("mocap_frame_rate", AMASS_DEFAULT_FPS)))
@@ -235,6 +237,8 @@ def _field(person: dict, key: str, file: Path, *shapes: tuple[int | None, ...]) 
         value = np.asarray(person[key], dtype=np.float64)
     except (TypeError, ValueError):
         raise AvhError(f"{file}: '{key}' is not numeric") from None
+    if value.ndim == 1:  # a flat list for one person, as some EasyMocap versions write
+        value = value[None]
     if not any(
         value.ndim == len(s) and all(m is None or n == m for n, m in zip(value.shape, s, strict=True))
         for s in shapes
