@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 
 N_POSE_JOINTS = 23
 N_SMPLH_BODY_JOINTS = 21
-"""SMPL-H and SMPL-X share SMPL's joints 1-21; SMPL's hand joints 22-23 are their finger roots' parents."""
+"""SMPL-H and SMPL-X number joints 1-21 as SMPL does; SMPL's hand joints 22-23 have no counterpart there."""
 AMASS_DEFAULT_FPS = 30.0
 AMASS_KEYS = ("poses", "root_orient", "pose_body", "trans", "betas", "mocap_framerate", "mocap_frame_rate")
 EASYMOCAP_DEFAULT_FPS = 30.0
@@ -145,7 +145,8 @@ def read_amass(path: str | os.PathLike) -> Motion:
                 f"{path}: poses must have shape (T, 72) for SMPL, (T, 156) for SMPL-H or (T, 165) for "
                 f"SMPL-X, got {poses.shape}"
             )
-        root, body = poses[:, :3], poses[:, 3 : 3 + 3 * (N_POSE_JOINTS if poses.shape[1] == 72 else 21)]
+        n_body = N_POSE_JOINTS if poses.shape[1] == 72 else N_SMPLH_BODY_JOINTS
+        root, body = poses[:, :3], poses[:, 3 : 3 + 3 * n_body]
     elif "root_orient" in data and "pose_body" in data:
         root, body = np.asarray(data["root_orient"]), np.asarray(data["pose_body"])
         if body.ndim != 2 or body.shape[1] != 3 * N_SMPLH_BODY_JOINTS:
