@@ -4,7 +4,8 @@ import roma
 import torch
 
 from avh.body import BodyModel
-from avh.body.anny import SMPL_JOINTS, cache_dir
+from avh.body.anny import cache_dir
+from avh.body.smpl import SMPL_JOINT_NAMES as SMPL_JOINTS
 from avh.errors import AvhError
 
 

@@ -2,9 +2,9 @@ import numpy as np
 import roma
 import torch
 
-from avh.body.anny import SMPL_JOINTS
 from avh.body.motion import Motion
 from avh.body.retarget import SMPL_MEAN_PELVIS, Y_UP_TO_Z_UP, retarget_motion, retarget_pose
+from avh.body.smpl import SMPL_JOINT_NAMES as SMPL_JOINTS
 
 
 def _joints(body, pose):
@@ -64,3 +64,29 @@ def test_motion_root_lands_on_the_smpl_pelvis(anny_body):
         assert (head_above > 0.5).all()
         facing = roma.rotvec_to_rotmat(torch.as_tensor(anny_motion.global_rotation)).numpy()[:, :, 1]
         np.testing.assert_allclose(facing[:, 2], 0, atol=1e-6)
+
+
+def test_retarget_with_a_user_smpl_model_places_anny_on_its_pelvis(anny_body, tmp_path):
+    from synthetic_smpl import write_files
+
+    from avh.body.smpl import SMPLBody
+
+    files = write_files(tmp_path)
+    smpl = SMPLBody(files.npz, files.uv_obj)
+    rng = np.random.default_rng(1)
+    betas = rng.normal(size=16).astype(np.float32)  # more betas than the model uses: cut to 10
+    motion = Motion(
+        poses=np.zeros((3, 23, 3), np.float32), global_rotation=rng.normal(scale=0.5, size=(3, 3)),
+        translation=rng.normal(size=(3, 3)), betas=betas, fps=30.0, rotation_center="pelvis",
+    )
+    world = smpl.forward(
+        torch.zeros(3, 23, 3), torch.as_tensor(betas[:10]), **_origin_placement(motion.to_origin(smpl))
+    )
+    anny_motion = retarget_motion(motion, anny_body, smpl)
+    out = anny_body.forward(torch.as_tensor(anny_motion.poses), **_origin_placement(anny_motion))
+    np.testing.assert_allclose(out.joints[:, 0].numpy(), world.joints[:, 0].numpy() @ Y_UP_TO_Z_UP.T, atol=1e-5)
+
+
+def _origin_placement(motion):
+    return {"global_rotation": torch.as_tensor(motion.global_rotation),
+            "translation": torch.as_tensor(motion.translation)}

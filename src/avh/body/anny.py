@@ -31,17 +31,9 @@ import scipy.sparse.csgraph
 import torch
 
 from avh.body.base import BodyOutput, apply_global, check_pose
+from avh.body.smpl import SMPL_JOINT_NAMES as SMPL_JOINTS
+from avh.body.smpl import SMPL_PARENTS
 from avh.errors import AvhError
-
-SMPL_JOINTS = [
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
-    "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
-    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-    "left_hand", "right_hand",
-]  # fmt: skip
-"""SMPL's 24 joints in SMPL's order; the first is the root."""
-
-SMPL_PARENTS = np.array([-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21])
 
 FINGERS = ("index", "middle", "ring", "pinky")
 SMPL_TO_ANNY: dict[str, tuple[str, ...]] = {
@@ -114,7 +106,7 @@ class AnnyBody:
         self.joint_names = [SMPL_TO_ANNY[j][0] if not j.endswith("_hand") else f"fingers_{j[0]}"
                             for j in SMPL_JOINTS]
         self.smpl_names = list(SMPL_JOINTS)
-        self.joint_parents = SMPL_PARENTS.copy()
+        self.joint_parents = np.array(SMPL_PARENTS, dtype=np.int64)
         missing = {b for bs in SMPL_TO_ANNY.values() for b in bs} - set(bones)
         if missing:
             raise AvhError(f"anny's game_engine rig lacks the bones {sorted(missing)}")

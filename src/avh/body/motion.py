@@ -81,6 +81,14 @@ class Motion:
     def n_frames(self) -> int:
         return self.poses.shape[0]
 
+    def betas_for(self, shape_dim: int) -> np.ndarray:
+        """This motion's betas cut or zero-padded to ``shape_dim`` (zeros when there are none)."""
+        betas = np.zeros(shape_dim, dtype=np.float32)
+        if self.betas is not None:
+            n = min(len(self.betas), shape_dim)
+            betas[:n] = self.betas[:n]
+        return betas
+
     def to_origin(self, body: SMPLBody) -> Motion:
         """This motion with ``rotation_center="origin"``, the same world placement for ``body``.
 
@@ -89,12 +97,10 @@ class Motion:
         """
         if self.rotation_center == "origin":
             return self
-        betas = np.zeros(body.shape_dim, dtype=np.float32)
-        if self.betas is not None:
-            n = min(len(self.betas), body.shape_dim)
-            betas[:n] = self.betas[:n]
         translation = body.origin_translation(
-            torch.as_tensor(betas), torch.as_tensor(self.global_rotation), torch.as_tensor(self.translation)
+            torch.as_tensor(self.betas_for(body.shape_dim)),
+            torch.as_tensor(self.global_rotation),
+            torch.as_tensor(self.translation),
         )
         return replace(self, translation=translation.detach().numpy(), rotation_center="origin")
 

@@ -20,9 +20,11 @@ import numpy as np
 import roma
 import torch
 
-from avh.body.anny import SMPL_JOINTS, SMPL_PARENTS, AnnyBody
+from avh.body.anny import AnnyBody
 from avh.body.base import BodyModel
 from avh.body.motion import Motion
+from avh.body.smpl import SMPL_JOINT_NAMES as SMPL_JOINTS
+from avh.body.smpl import SMPL_PARENTS
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 """SMPL (Y up, front +Z) → anny (Z up, front −Y) axes: +90° about X."""
@@ -60,7 +62,7 @@ def retarget_pose(body: AnnyBody, smpl_pose: np.ndarray | torch.Tensor) -> torch
     offsets = torch.as_tensor(rest_offsets(body))
     rot = conv @ roma.rotvec_to_rotmat(pose) @ conv.T  # (T, 23, 3, 3) in anny axes
     child = offsets[1:]
-    parent = offsets[SMPL_PARENTS[1:]]
+    parent = offsets[list(SMPL_PARENTS[1:])]
     anny_rot = parent.transpose(-1, -2) @ rot @ child
     return roma.rotmat_to_rotvec(anny_rot).to(body.dtype)
 
@@ -92,7 +94,7 @@ def retarget_motion(motion: Motion, body: AnnyBody, smpl: BodyModel | None = Non
 def _smpl_rest_pelvis(motion: Motion, smpl: BodyModel | None) -> np.ndarray:
     if smpl is None:
         return SMPL_MEAN_PELVIS
-    betas = None if motion.betas is None else torch.as_tensor(motion.betas, dtype=torch.float32)
+    betas = torch.as_tensor(motion.betas_for(smpl.shape_dim))
     joints = smpl.forward(torch.zeros(1, len(smpl.pose_joints), 3), betas).joints
     return joints[0, 0].detach().double().numpy()
 

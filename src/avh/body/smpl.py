@@ -79,6 +79,7 @@ class SMPLBody:
         self.smpl_names = list(SMPL_JOINT_NAMES)
         self.joint_parents = np.array(SMPL_PARENTS, dtype=np.int64)
         self.skinning_weights = arrays["weights"].astype(np.float32)
+        self.valid_faces = np.ones(len(self.faces), dtype=bool)
 
         n_vertices = arrays["v_template"].shape[0]
         j_regressor = arrays["J_regressor"]
