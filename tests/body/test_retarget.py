@@ -84,7 +84,8 @@ def test_retarget_with_a_user_smpl_model_places_anny_on_its_pelvis(anny_body, tm
     )
     anny_motion = retarget_motion(motion, anny_body, smpl)
     out = anny_body.forward(torch.as_tensor(anny_motion.poses), **_origin_placement(anny_motion))
-    np.testing.assert_allclose(out.joints[:, 0].numpy(), world.joints[:, 0].numpy() @ Y_UP_TO_Z_UP.T, atol=1e-5)
+    expected = world.joints[:, 0].numpy() @ Y_UP_TO_Z_UP.T
+    np.testing.assert_allclose(out.joints[:, 0].numpy(), expected, atol=1e-5)
 
 
 def _origin_placement(motion):
