@@ -82,7 +82,7 @@ def test_uv_coverage_matches_exact_rasterisation():
 
 def test_texel_map_leaves_out_excluded_faces():
     uv, f = _square()
-    tm = texel_map(uv, f, f, 4, 32, exclude_faces=np.array([True, False]))
+    tm = texel_map(uv, f, f, 4, 32, valid_faces=np.array([False, True]))
     full = texel_map(uv, f, f, 4, 32)
     assert set(np.unique(tm.face)) == {-1, 1}
     assert tm.valid.sum() == (full.face == 1).sum() and tm.matrix.shape[0] == tm.valid.sum()

@@ -75,14 +75,15 @@ class BakeLayout:
 
 
 def prepare_layout(
-    body: Mesh, config: BakeConfig | None = None, exclude_faces: np.ndarray | None = None
+    body: Mesh, config: BakeConfig | None = None, valid_faces: np.ndarray | None = None
 ) -> BakeLayout:
     """The texel map, inpainter and Laplacian of a body model's topology and UV layout (any posed
-    vertices will do). Texels on ``exclude_faces`` (F,) bool are left out of the layout."""
+    vertices will do). Texels on faces outside ``valid_faces`` (F,) bool (the body model's
+    ``valid_faces``) are left out of the layout."""
     cfg = config or BakeConfig()
     if body.uv is None or body.uv_faces is None:
         raise BakeError("body mesh has no UV layout")
-    tm = texel_map(body.uv, body.uv_faces, body.faces, len(body.vertices), cfg.resolution, exclude_faces)
+    tm = texel_map(body.uv, body.uv_faces, body.faces, len(body.vertices), cfg.resolution, valid_faces)
     return BakeLayout(
         texels=tm,
         inpainter=Inpainter(tm.valid, cfg.inpaint_radius, cfg.inpaint_band),

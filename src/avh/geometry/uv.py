@@ -90,16 +90,16 @@ def texel_map(
     faces: np.ndarray,
     n_vertices: int,
     resolution: int,
-    exclude_faces: np.ndarray | None = None,
+    valid_faces: np.ndarray | None = None,
 ) -> TexelMap:
     """Rasterise a mesh's UV layout (``uv``, ``uv_faces``) at ``resolution`` and build the interpolation
     matrix onto its vertices (``faces`` index them; ``uv_faces`` and ``faces`` share the face order).
 
-    Texels on faces flagged in ``exclude_faces`` (F,) bool (e.g. anny's tongue and eyeballs) count as
-    outside the layout."""
+    Texels on faces outside ``valid_faces`` (F,) bool (a body model's ``valid_faces``: anny's tongue and
+    eyeballs are not) count as outside the layout."""
     face, bary = rasterize_uv(uv, uv_faces, resolution)
-    if exclude_faces is not None:
-        dropped = (face >= 0) & np.asarray(exclude_faces, bool)[np.maximum(face, 0)]
+    if valid_faces is not None:
+        dropped = (face >= 0) & ~np.asarray(valid_faces, bool)[np.maximum(face, 0)]
         face[dropped] = -1
         bary[dropped] = 0.0
     flat_face = face.ravel()
