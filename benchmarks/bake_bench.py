@@ -1,12 +1,17 @@
 """Per-frame bake benchmark: every step at 1024² for a ~100 k-triangle scan against a ~14 k-vertex
-body-like mesh, and our registration beside trimesh's ``nricp_sumner`` on the same pair.
+body, and our registration beside trimesh's ``nricp_sumner`` on the same pair.
 
-The body is a torso, a head, two arms hanging beside the torso and two legs (lat-long ellipsoids, six UV
-charts packed into the square, ~60% of it covered like a real body layout); the scan is the same figure
-with a new, ~7× denser topology, cloth-like bumps of up to ±1.5 cm, a 1 cm looser fit, a rotated seam
-and a 2048² atlas. Arms occlude the torso and the parts intersect, as in real scans.
+``--pair anny`` (default): M^S is anny's default body (13,718 vertices, its own UV layout, tongue and
+eyeballs outside the layout), rest pose. The scan is its skin surface subdivided once (~107 k
+triangles), moved along its normals by a cloth-like offset (5 mm looser, ±5 mm folds), with a new
+xatlas UV atlas (seams split its vertices, as in real scans) and a 2048² texture painted from a
+function of position.
 
-    PYTHONPATH=src python benchmarks/bake_bench.py [--resolution 1024] [--no-nricp]
+``--pair figure``: no anny needed; a torso, head, arms beside the torso and legs (lat-long ellipsoids,
+six UV charts, ~79% of the square covered); the scan is the same figure with a ~7× denser topology,
+±1.5 cm bumps, a 1 cm looser fit and a 2048² atlas.
+
+    PYTHONPATH=src python benchmarks/bake_bench.py [--pair anny|figure] [--resolution 1024] [--no-nricp]
 """
 
 from __future__ import annotations
@@ -62,8 +67,59 @@ def _figure(density: float, inflate: float, bumps: bool, seam: float) -> Mesh:
     return Mesh(np.concatenate(vs), np.concatenate(fs), np.concatenate(uvs), np.concatenate(ufs))
 
 
-def make_pair() -> tuple[Mesh, Mesh]:
-    """(body M^S, textured scan)."""
+def _subdivide(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoint subdivision: every triangle into four."""
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    unique, inverse = np.unique(edges, axis=0, return_inverse=True)
+    ab, bc, ca = (len(v) + inverse.reshape(3, len(f))).astype(np.int64)
+    a, b, c = f.T
+    faces = np.concatenate([np.stack(t, 1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+    return np.concatenate([v, v[unique].mean(axis=1)]).astype(np.float32), faces
+
+
+def _paint(p: np.ndarray) -> np.ndarray:
+    """Scan color as a function of position: stripes and a checker, in [0, 1]."""
+    checker = (np.floor(p[:, 0] * 20) + np.floor(p[:, 1] * 20) + np.floor(p[:, 2] * 20)) % 2
+    return np.clip(
+        np.stack(
+            [0.5 + 0.4 * np.sin(37 * p[:, 2]), 0.3 + 0.5 * checker, 0.5 + 0.4 * np.cos(23 * p[:, 0])], 1
+        ),
+        0,
+        1,
+    )
+
+
+def make_anny_pair() -> tuple[Mesh, Mesh, np.ndarray]:
+    """(body M^S, textured scan, the body's valid faces)."""
+    import xatlas
+
+    from avh.body.anny import AnnyBody
+    from avh.geometry.uv import texel_map
+
+    model = AnnyBody()
+    with torch.no_grad():
+        vertices = model.forward(torch.zeros(1, len(model.pose_joints), 3)).vertices[0].numpy()
+    body = Mesh(vertices.astype(np.float32), model.faces, model.uv, model.uv_faces)
+    v, f = _subdivide(vertices, model.faces[model.valid_faces])
+    used = np.unique(f)
+    remap = np.full(len(v), -1)
+    remap[used] = np.arange(len(used))
+    v, f = v[used], remap[f]
+    n = vertex_normals(v, f)
+    offset = 0.005 + 0.005 * np.sin(31 * v[:, 2] + 5 * v[:, 0]) * np.cos(17 * v[:, 0] + 11 * v[:, 1])
+    v = (v + offset[:, None] * n).astype(np.float32)
+    vmapping, indices, uvs = xatlas.parametrize(v, f)
+    scan = Mesh(v[vmapping], indices.astype(np.int64), uvs.astype(np.float32), indices.astype(np.int64))
+    h = 2048
+    tm = texel_map(scan.uv, scan.uv_faces, scan.faces, len(scan.vertices), h)
+    tex = np.zeros((h * h, 3), np.float32)
+    tex[tm.texels] = _paint(tm.sample(scan.vertices))
+    scan.texture = (tex.reshape(h, h, 3) * 255).astype(np.uint8)
+    return body, scan, model.valid_faces
+
+
+def make_figure_pair() -> tuple[Mesh, Mesh, None]:
+    """(body M^S, textured scan, None: all faces valid)."""
     body = _figure(1.13, 0.0, False, 0.0)
     scan = _figure(2.13, 0.01, True, 0.4)
     # Scan texture: a color per chart texel from its lat-long direction and chart index.
@@ -71,12 +127,17 @@ def make_pair() -> tuple[Mesh, Mesh]:
     centres = texel_centres(h).reshape(-1, 2)
     tex = np.zeros((h * h, 3), np.float32)
     for k, (*_, (u0, v0, du, dv)) in enumerate(PARTS.values()):
-        inside = (centres[:, 0] >= u0) & (centres[:, 0] < u0 + du) & (centres[:, 1] >= v0) & (centres[:, 1] < v0 + dv)
+        inside = (
+            (centres[:, 0] >= u0)
+            & (centres[:, 0] < u0 + du)
+            & (centres[:, 1] >= v0)
+            & (centres[:, 1] < v0 + dv)
+        )
         local = (centres[inside] - [u0, v0]) / [du, dv]
         d = sphere_direction(local)
         tex[inside] = 0.5 + 0.4 * np.sin(np.stack([7 * d[:, 0], 5 * d[:, 1] + k, 9 * d[:, 2]], 1))
     scan.texture = (tex.reshape(h, h, 3) * 255).astype(np.uint8)
-    return body, scan
+    return body, scan, None
 
 
 def mean_distance(engine: RayEngine, points: np.ndarray) -> float:
@@ -85,17 +146,23 @@ def mean_distance(engine: RayEngine, points: np.ndarray) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--pair", choices=["anny", "figure"], default="anny")
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--no-nricp", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(2)
-    body, scan = make_pair()
-    print(f"body {len(body.vertices)} vertices {len(body.faces)} faces; scan {len(scan.faces)} faces")
+    t = time.perf_counter()
+    body, scan, valid_faces = make_anny_pair() if args.pair == "anny" else make_figure_pair()
+    print(
+        f"pair {args.pair}: body {len(body.vertices)} vertices {len(body.faces)} faces; scan "
+        f"{len(scan.vertices)} vertices {len(scan.faces)} faces, texture {scan.texture.shape}; "
+        f"built in {time.perf_counter() - t:.1f} s"
+    )
     results: dict[str, object] = {}
 
     cfg = BakeConfig(resolution=args.resolution)
     t = time.perf_counter()
-    layout = prepare_layout(body, cfg)
+    layout = prepare_layout(body, cfg, valid_faces)
     results["layout_once_per_body_s"] = round(time.perf_counter() - t, 3)
     results["layout_coverage"] = float(layout.texels.valid.mean())
 
@@ -148,7 +215,9 @@ def main() -> None:
         t = time.perf_counter()
         out = trimesh.registration.nricp_sumner(src, tgt)
         results["registration"]["nricp_sumner_s"] = round(time.perf_counter() - t, 3)
-        results["registration"]["nricp_sumner_mean_mm"] = mean_distance(engine, np.asarray(out, np.float32)) * 1000
+        results["registration"]["nricp_sumner_mean_mm"] = (
+            mean_distance(engine, np.asarray(out, np.float32)) * 1000
+        )
     print(json.dumps(results, indent=2))
 
 
