@@ -1,0 +1,1 @@
+"""Offline rendering for previews, contact sheets and evaluation figures."""
