@@ -51,6 +51,72 @@ def read_json(path: str | os.PathLike) -> Any:
         raise AvhError(f"{path}: not valid JSON ({exc})") from None
 
 
+def write_exr(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write an HxW (channel "Y") or HxWx3 (channel "RGB") float map as float32 EXR, ZIP, atomically."""
+    import OpenEXR
+
+    array = np.ascontiguousarray(array, dtype=np.float32)
+    if array.ndim == 2:
+        name = "Y"
+    elif array.ndim == 3 and array.shape[2] == 3:
+        name = "RGB"
+    else:
+        raise ValueError(f"{path}: EXR maps are HxW or HxWx3, got shape {array.shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with atomic_path(path) as tmp:
+        OpenEXR.File(header, {name: array}).write(str(tmp))
+
+
+def read_exr(path: str | os.PathLike) -> np.ndarray:
+    """Read an EXR map written by :func:`write_exr`: HxW or HxWx3 float32."""
+    import OpenEXR
+
+    from avh.errors import AvhError
+
+    path = Path(path)
+    if not path.is_file():
+        raise AvhError(f"{path}: file not found")
+    try:
+        channels = OpenEXR.File(str(path)).channels()
+    except RuntimeError as exc:
+        raise AvhError(f"{path}: not a readable EXR file ({exc})") from None
+    for name in ("RGB", "Y"):
+        if name in channels:
+            return np.ascontiguousarray(channels[name].pixels, dtype=np.float32)
+    raise AvhError(f"{path}: EXR has channels {', '.join(channels)}, expected RGB or Y")
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write a uint8 HxW (gray) or HxWx3 (RGB) image as PNG, atomically."""
+    import cv2
+
+    if array.dtype != np.uint8 or not (array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
+        raise ValueError(f"{path}: PNG images are uint8 HxW or HxWx3, got {array.dtype} {array.shape}")
+    image = array if array.ndim == 2 else cv2.cvtColor(array, cv2.COLOR_RGB2BGR)
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), image):
+            raise OSError(f"{path}: could not write PNG")
+
+
+def read_png(path: str | os.PathLike) -> np.ndarray:
+    """Read a PNG as uint8: HxW for gray, HxWx3 RGB for color (an alpha channel is dropped)."""
+    import cv2
+
+    from avh.errors import AvhError
+
+    path = Path(path)
+    if not path.is_file():
+        raise AvhError(f"{path}: file not found")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise AvhError(f"{path}: not a readable PNG image")
+    if image.dtype != np.uint8:
+        raise AvhError(f"{path}: expected an 8-bit PNG, got {image.dtype}")
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+    return image
+
+
 def _json_default(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()

@@ -1,0 +1,120 @@
+"""The pose-to-maps network: sin/cos pose encoding, MLP, a learned feature cuboid gated by the latent
+pose, and two convolutional decoders (texture, displacement) that upsample it to the map resolution.
+
+The reading of the paper that reproduces every parameter count of its Table 1 (DESIGN.md §4):
+``z = MLP(sin θ, cos θ)``; cuboid ``z[:, :, None, None] · F`` with F learned, (latent, fc, fc); each decoder
+runs log2(R / fc) stages of [upsample ×2 halving the channels, (Conv 3×3 no bias → BatchNorm → ReLU) × 2],
+then Conv 1×1 to 3 channels and tanh.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import nn
+
+from avh.errors import AvhError
+
+DISPLACEMENT_RANGE = 0.05
+"""Metres: tanh's ±1 maps to ±5 cm, the paper's outlier limit."""
+
+Upsample = Literal["transpose", "bilinear"]
+
+
+@dataclass
+class ModelConfig:
+    """Network size (defaults: the paper's configuration)."""
+
+    fc: int = 32
+    """Side of the learned feature cuboid, in texels."""
+    latent: int = 1024
+    """Size of the latent pose code = number of feature layers of the cuboid."""
+    resolution: int = 1024
+    """Side of the output maps; resolution / fc must be a power of two."""
+    hidden: int = 256
+    """Hidden layer size of the pose MLP."""
+    n_joints: int = 23
+    """Pose joints (SMPL: 23 non-root joints)."""
+    upsample: str = "transpose"
+    """'transpose' (ConvTranspose 2×2, stride 2) or 'bilinear' (bilinear ×2, then Conv 1×1)."""
+
+
+def encode_pose(pose: torch.Tensor) -> torch.Tensor:
+    """(B, J, 3) axis-angle -> (B, 6J) features: sin of every angle value, then cos."""
+    flat = pose.reshape(pose.shape[0], -1)
+    return torch.cat([torch.sin(flat), torch.cos(flat)], dim=1)
+
+
+def _conv_block(channels: int) -> list[nn.Module]:
+    return [
+        nn.Conv2d(channels, channels, 3, padding=1, bias=False),
+        nn.BatchNorm2d(channels),
+        nn.ReLU(inplace=True),
+    ]
+
+
+class Decoder(nn.Sequential):
+    """Cuboid (B, latent, fc, fc) -> tanh output (B, 3, R, R)."""
+
+    def __init__(self, latent: int, stages: int, upsample: Upsample) -> None:
+        layers: list[nn.Module] = []
+        channels = latent
+        for _ in range(stages):
+            half = channels // 2
+            if upsample == "transpose":
+                layers.append(nn.ConvTranspose2d(channels, half, 2, stride=2))
+            else:
+                layers += [nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+                           nn.Conv2d(channels, half, 1)]
+            layers += _conv_block(half) + _conv_block(half)
+            channels = half
+        layers += [nn.Conv2d(channels, 3, 1), nn.Tanh()]
+        super().__init__(*layers)
+
+
+class AVHNet(nn.Module):
+    """Pose (B, n_joints, 3) axis-angle -> texture (B, 3, R, R) in [0, 1], displacement (B, 3, R, R) m."""
+
+    def __init__(
+        self,
+        n_joints: int = 23,
+        fc: int = 32,
+        latent: int = 1024,
+        resolution: int = 1024,
+        hidden: int = 256,
+        upsample: Upsample = "transpose",
+    ) -> None:
+        super().__init__()
+        stages = round(math.log2(resolution / fc)) if resolution >= fc > 0 else -1
+        if stages < 1 or fc * 2**stages != resolution:
+            raise AvhError(f"resolution {resolution} must be fc {fc} times a power of two (at least 2)")
+        if latent % 2**stages:
+            raise AvhError(f"latent {latent} must be divisible by 2^{stages} (halved at each of {stages} "
+                           f"upsampling stages from fc {fc} to resolution {resolution})")
+        if upsample not in ("transpose", "bilinear"):
+            raise AvhError(f"upsample must be 'transpose' or 'bilinear', got {upsample!r}")
+        self.n_joints, self.fc, self.latent, self.resolution = n_joints, fc, latent, resolution
+        self.mlp = nn.Sequential(nn.Linear(6 * n_joints, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent))
+        self.features = nn.Parameter(torch.randn(latent, fc, fc))
+        self.texture = Decoder(latent, stages, upsample)
+        self.displacement = Decoder(latent, stages, upsample)
+
+    @classmethod
+    def from_config(cls, config: ModelConfig) -> AVHNet:
+        return cls(config.n_joints, config.fc, config.latent, config.resolution, config.hidden,
+                   config.upsample)  # type: ignore[arg-type]
+
+    def forward(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        z = self.mlp(encode_pose(pose))
+        cuboid = z[:, :, None, None] * self.features
+        texture = (self.texture(cuboid) + 1) * 0.5
+        displacement = self.displacement(cuboid) * DISPLACEMENT_RANGE
+        return texture, displacement
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
