@@ -40,7 +40,8 @@ def body_info(
                f"{len(body.uv)} UV coordinates, up axis {body.up_axis}, shape dim {body.shape_dim}")
     for i, (joint, smpl) in enumerate(zip(body.joint_names, body.smpl_names, strict=True)):
         parent = body.joint_parents[i]
-        typer.echo(f"  {i:2d} {joint:<14} SMPL {smpl:<12} parent {body.joint_names[parent] if parent >= 0 else '-'}")
+        parent_name = body.joint_names[parent] if parent >= 0 else "-"
+        typer.echo(f"  {i:2d} {joint:<14} SMPL {smpl:<12} parent {parent_name}")
 
 
 def main() -> None:

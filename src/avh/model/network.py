@@ -97,7 +97,9 @@ class AVHNet(nn.Module):
         if upsample not in ("transpose", "bilinear"):
             raise AvhError(f"upsample must be 'transpose' or 'bilinear', got {upsample!r}")
         self.n_joints, self.fc, self.latent, self.resolution = n_joints, fc, latent, resolution
-        self.mlp = nn.Sequential(nn.Linear(6 * n_joints, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent))
+        self.mlp = nn.Sequential(
+            nn.Linear(6 * n_joints, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent)
+        )
         self.features = nn.Parameter(torch.randn(latent, fc, fc))
         self.texture = Decoder(latent, stages, upsample)
         self.displacement = Decoder(latent, stages, upsample)
