@@ -60,6 +60,8 @@ def test_total_is_the_sum_and_batch_loss_is_the_mean_over_frames():
     batch, pred_t, pred_d = _batch(b=4)
     loss = avh_loss(pred_t, pred_d, batch)
     assert torch.isclose(loss["total"], loss["texture"] + loss["displacement"])
-    halves = [avh_loss(pred_t[s], pred_d[s], {k: v[s] for k, v in batch.items()})["total"]
-              for s in (slice(0, 2), slice(2, 4))]
+    halves = [
+        avh_loss(pred_t[s], pred_d[s], {k: v[s] for k, v in batch.items()})["total"]
+        for s in (slice(0, 2), slice(2, 4))
+    ]
     assert torch.isclose(loss["total"], (halves[0] + halves[1]) / 2)

@@ -67,8 +67,10 @@ class Decoder(nn.Sequential):
             if upsample == "transpose":
                 layers.append(nn.ConvTranspose2d(channels, half, 2, stride=2))
             else:
-                layers += [nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
-                           nn.Conv2d(channels, half, 1)]
+                layers += [
+                    nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+                    nn.Conv2d(channels, half, 1),
+                ]
             layers += _conv_block(half) + _conv_block(half)
             channels = half
         layers += [nn.Conv2d(channels, 3, 1), nn.Tanh()]
@@ -92,8 +94,10 @@ class AVHNet(nn.Module):
         if stages < 1 or fc * 2**stages != resolution:
             raise AvhError(f"resolution {resolution} must be fc {fc} times a power of two (at least 2)")
         if latent % 2**stages:
-            raise AvhError(f"latent {latent} must be divisible by 2^{stages} (halved at each of {stages} "
-                           f"upsampling stages from fc {fc} to resolution {resolution})")
+            raise AvhError(
+                f"latent {latent} must be divisible by 2^{stages} (halved at each of {stages} "
+                f"upsampling stages from fc {fc} to resolution {resolution})"
+            )
         if upsample not in ("transpose", "bilinear"):
             raise AvhError(f"upsample must be 'transpose' or 'bilinear', got {upsample!r}")
         self.n_joints, self.fc, self.latent, self.resolution = n_joints, fc, latent, resolution
@@ -106,8 +110,9 @@ class AVHNet(nn.Module):
 
     @classmethod
     def from_config(cls, config: ModelConfig) -> AVHNet:
-        return cls(config.n_joints, config.fc, config.latent, config.resolution, config.hidden,
-                   config.upsample)  # type: ignore[arg-type]
+        return cls(
+            config.n_joints, config.fc, config.latent, config.resolution, config.hidden, config.upsample
+        )  # type: ignore[arg-type]
 
     def forward(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.mlp(encode_pose(pose))

@@ -1,0 +1,261 @@
+"""Training data for the network: an in-memory dataset of maps, its on-disk layout, and smooth synthetic maps.
+
+Every item is a dict: ``pose`` (J, 3) axis-angle, ``texture`` (3, R, R) in [0, 1], ``displacement``
+(3, R, R) metres, ``confidence`` κ and ``visibility`` w (1, R, R) in [0, 1], ``valid`` (1, R, R) bool.
+
+On disk (DESIGN.md §2)::
+
+    DATASET/dataset.json   {"format": "avh-maps", "version": 1, "resolution": R, "n_joints": J,
+                            "train": [{"frame": 12, "pose": [[x, y, z], ...]}, ...], "val": [...]}
+    DATASET/frames/000012/texture.png        8-bit sRGB
+                          displacement.exr   float32 RGB = xyz, metres, root frame
+                          confidence.exr     float32 Y, κ
+                          visibility_w.exr   float32 Y, w
+                          valid.png          8-bit gray, nonzero = inside the UV layout
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from avh.errors import AvhError
+from avh.storage import read_exr, read_json, read_png, write_exr, write_json, write_png
+
+FORMAT = "avh-maps"
+KEYS = ("pose", "texture", "displacement", "confidence", "visibility", "valid")
+
+
+class MapsDataset(Dataset):
+    """Frames held in memory as tensors (texture may be kept as uint8, a quarter of float32's memory)."""
+
+    def __init__(
+        self,
+        pose: np.ndarray | torch.Tensor,
+        texture: np.ndarray | torch.Tensor,
+        displacement: np.ndarray | torch.Tensor,
+        confidence: np.ndarray | torch.Tensor,
+        visibility: np.ndarray | torch.Tensor,
+        valid: np.ndarray | torch.Tensor,
+    ) -> None:
+        self.pose = torch.as_tensor(pose, dtype=torch.float32)
+        texture = torch.as_tensor(texture)
+        self.texture = texture if texture.dtype == torch.uint8 else texture.float()
+        self.displacement = torch.as_tensor(displacement, dtype=torch.float32)
+        self.confidence = torch.as_tensor(confidence, dtype=torch.float32)
+        self.visibility = torch.as_tensor(visibility, dtype=torch.float32)
+        self.valid = torch.as_tensor(valid).bool()
+        n, r = len(self.pose), self.texture.shape[-1]
+        expected = {
+            "pose": (n, self.pose.shape[1], 3),
+            "texture": (n, 3, r, r),
+            "displacement": (n, 3, r, r),
+            "confidence": (n, 1, r, r),
+            "visibility": (n, 1, r, r),
+            "valid": (n, 1, r, r),
+        }
+        for key, shape in expected.items():
+            if tuple(getattr(self, key).shape) != shape:
+                raise AvhError(
+                    f"maps dataset: {key} has shape {tuple(getattr(self, key).shape)}, expected {shape}"
+                )
+
+    @property
+    def resolution(self) -> int:
+        return self.texture.shape[-1]
+
+    @property
+    def n_joints(self) -> int:
+        return self.pose.shape[1]
+
+    def __len__(self) -> int:
+        return len(self.pose)
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        return {key: value[0] for key, value in self.batch([index]).items()}
+
+    def batch(self, indices: list[int] | torch.Tensor) -> dict[str, torch.Tensor]:
+        """The frames ``indices`` stacked, texture as float in [0, 1], on this dataset's device."""
+        idx = torch.as_tensor(indices, dtype=torch.long, device=self.pose.device)
+        texture = self.texture[idx]
+        return {
+            "pose": self.pose[idx],
+            "texture": texture.float() / 255 if texture.dtype == torch.uint8 else texture,
+            "displacement": self.displacement[idx],
+            "confidence": self.confidence[idx],
+            "visibility": self.visibility[idx],
+            "valid": self.valid[idx],
+        }
+
+    def to(self, device: torch.device | str) -> MapsDataset:
+        """A copy with every tensor on ``device`` (a whole dataset fits a GPU: 24 MB a frame at 1024²)."""
+        return MapsDataset(*(getattr(self, key).to(device) for key in KEYS))
+
+
+@dataclass
+class MapsSplits:
+    """A dataset's training and validation frames."""
+
+    train: MapsDataset
+    val: MapsDataset
+    train_frames: list[int]
+    val_frames: list[int]
+
+
+def frame_dir(root: str | os.PathLike, frame: int) -> Path:
+    return Path(root) / "frames" / f"{frame:06d}"
+
+
+def write_frame(folder: str | os.PathLike, item: dict[str, Any]) -> None:
+    """Write one frame's maps (a dict as :class:`MapsDataset` yields) in the on-disk layout."""
+    folder = Path(folder)
+    arrays = {key: np.asarray(torch.as_tensor(value).cpu()) for key, value in item.items()}
+    texture = arrays["texture"]
+    if texture.dtype != np.uint8:
+        texture = np.round(np.clip(texture, 0, 1) * 255).astype(np.uint8)
+    write_png(folder / "texture.png", texture.transpose(1, 2, 0))
+    write_exr(folder / "displacement.exr", arrays["displacement"].transpose(1, 2, 0))
+    write_exr(folder / "confidence.exr", arrays["confidence"][0])
+    write_exr(folder / "visibility_w.exr", arrays["visibility"][0])
+    write_png(folder / "valid.png", arrays["valid"][0].astype(np.uint8) * 255)
+
+
+def write_dataset(root: str | os.PathLike, splits: MapsSplits) -> None:
+    """Write ``splits`` as ``root/dataset.json`` and ``root/frames/NNNNNN/`` (the frames first)."""
+    entries: dict[str, list[dict[str, Any]]] = {}
+    for name, data, frames in (
+        ("train", splits.train, splits.train_frames),
+        ("val", splits.val, splits.val_frames),
+    ):
+        entries[name] = []
+        for i, frame in enumerate(frames):
+            item = {key: value[0] for key, value in _raw(data, i).items()}
+            write_frame(frame_dir(root, frame), item)
+            entries[name].append({"frame": int(frame), "pose": data.pose[i].tolist()})
+    write_json(
+        Path(root) / "dataset.json",
+        {
+            "format": FORMAT,
+            "version": 1,
+            "resolution": splits.train.resolution,
+            "n_joints": splits.train.n_joints,
+            **entries,
+        },
+    )
+
+
+def _raw(data: MapsDataset, i: int) -> dict[str, torch.Tensor]:
+    item = data.batch([i])
+    item["texture"] = data.texture[i : i + 1]  # keep uint8 exactly
+    return item
+
+
+def read_frame(folder: Path, resolution: int) -> dict[str, np.ndarray]:
+    """Read one frame folder; a missing file or a map of the wrong size raises :class:`AvhError`."""
+    maps = {
+        "texture": read_png(folder / "texture.png"),
+        "displacement": read_exr(folder / "displacement.exr"),
+        "confidence": read_exr(folder / "confidence.exr"),
+        "visibility": read_exr(folder / "visibility_w.exr"),
+        "valid": read_png(folder / "valid.png"),
+    }
+    files = {
+        "texture": "texture.png",
+        "displacement": "displacement.exr",
+        "confidence": "confidence.exr",
+        "visibility": "visibility_w.exr",
+        "valid": "valid.png",
+    }
+    for key, array in maps.items():
+        channels = 3 if key in ("texture", "displacement") else 1
+        shape = (resolution, resolution, 3) if channels == 3 else (resolution, resolution)
+        if array.shape != shape:
+            raise AvhError(f"{folder / files[key]}: shape {array.shape}, expected {shape}")
+        maps[key] = array.transpose(2, 0, 1) if channels == 3 else array[None]
+    maps["valid"] = maps["valid"] > 0
+    return maps
+
+
+def open_dataset(path: str | os.PathLike) -> MapsSplits:
+    """Read a dataset folder (layout in this module's docstring) into memory."""
+    root = Path(path)
+    meta = read_json(root / "dataset.json")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise AvhError(f"{root / 'dataset.json'}: not an avh maps dataset (format must be {FORMAT!r})")
+    try:
+        resolution, n_joints = int(meta["resolution"]), int(meta["n_joints"])
+        splits = {
+            name: (
+                [int(e["frame"]) for e in meta[name]],
+                np.asarray([e["pose"] for e in meta[name]], np.float32).reshape(-1, n_joints, 3),
+            )
+            for name in ("train", "val")
+        }
+    except (KeyError, TypeError, ValueError) as exc:
+        raise AvhError(f"{root / 'dataset.json'}: malformed ({type(exc).__name__}: {exc})") from None
+    for name, (frames, _) in splits.items():
+        if not frames:
+            raise AvhError(f"{root / 'dataset.json'}: no {name} frames")
+    datasets = {}
+    with ThreadPoolExecutor(min(8, os.cpu_count() or 1)) as pool:
+        for name, (frames, poses) in splits.items():
+            items = list(pool.map(lambda f: read_frame(frame_dir(root, f), resolution), frames))
+            datasets[name] = MapsDataset(poses, *(np.stack([it[k] for it in items]) for k in KEYS[1:]))
+    return MapsSplits(datasets["train"], datasets["val"], splits["train"][0], splits["val"][0])
+
+
+def smooth_maps(
+    n: int,
+    resolution: int,
+    n_joints: int = 23,
+    seed: int = 0,
+    pose_scale: float = 0.8,
+    basis_seed: int = 1234,
+) -> MapsDataset:
+    """Synthetic frames whose maps are a smooth, known function of the pose: random poses (uniform in
+    ±pose_scale rad); texture and displacement a sum of low-frequency sinusoids in UV whose amplitudes are a
+    fixed random function of the encoded pose; a disc of valid texels; smooth κ and w with some zero texels;
+    a few displacement outliers. ``basis_seed`` fixes the function, ``seed`` the poses."""
+    from avh.model.network import encode_pose
+
+    fixed = torch.Generator().manual_seed(basis_seed)
+    k = 6
+    mix = torch.randn(6 * n_joints, k, generator=fixed) / (3 * n_joints) ** 0.5
+    freq = torch.randint(1, 4, (2, k, 2), generator=fixed).float() * torch.pi
+    phase = torch.rand(2, k, generator=fixed) * 2 * torch.pi
+    colour = torch.rand(2, k, 3, generator=fixed) * 2 - 1
+    g = torch.Generator().manual_seed(seed)
+    pose = (torch.rand(n, n_joints, 3, generator=g) * 2 - 1) * pose_scale
+    coeff = torch.tanh(encode_pose(pose) @ mix)  # (n, k)
+    t = (torch.arange(resolution) + 0.5) / resolution
+    v, u = torch.meshgrid(1 - t, t, indexing="ij")
+    waves = torch.sin(freq[..., 0, None, None] * u + freq[..., 1, None, None] * v + phase[..., None, None])
+    maps = torch.einsum("nk,mkc,mkhw->mnchw", coeff, colour, waves)  # (2, n, 3, R, R)
+    texture = (0.5 + 0.12 * maps[0]).clamp(0, 1)
+    displacement = 0.006 * maps[1]
+    valid = ((u - 0.5) ** 2 + (v - 0.5) ** 2 < 0.2)[None, None].expand(n, 1, -1, -1)
+    confidence = (0.6 + 0.4 * torch.sin(3 * u + 2 * v + pose[:, :1, :1, None].sum(-1, keepdim=True))).clamp(
+        0, 1
+    )
+    confidence = torch.where(torch.rand(n, 1, resolution, resolution, generator=g) < 0.1, 0.0, confidence)
+    visibility = (0.8 + 0.2 * torch.cos(2 * u - v)).expand(n, 1, -1, -1).clone()
+    outlier = torch.rand(n, 1, resolution, resolution, generator=g) < 0.01
+    displacement = torch.where(outlier, torch.full_like(displacement, 0.3), displacement)
+    return MapsDataset(pose, texture, displacement, confidence, visibility, valid)
+
+
+def smooth_splits(n_train: int, n_val: int, resolution: int, n_joints: int = 23, seed: int = 0) -> MapsSplits:
+    """Training and validation frames of :func:`smooth_maps` (validation poses drawn apart, same function)."""
+    return MapsSplits(
+        smooth_maps(n_train, resolution, n_joints, seed),
+        smooth_maps(n_val, resolution, n_joints, seed + 1),
+        list(range(n_train)),
+        list(range(n_train, n_train + n_val)),
+    )

@@ -1,0 +1,399 @@
+"""Training: Adam, exponential learning-rate decay per epoch, validation every epoch, exact resume.
+
+A run folder holds::
+
+    RUN/config.json            model and training configs, dataset path
+    RUN/checkpoints/last.pt    model, optimizer, scheduler, RNG states, epoch, log: resume continues exactly
+    RUN/best.pt                model weights and config at the lowest validation loss
+    RUN/log.csv                one row per epoch: losses, learning rate, seconds
+    RUN/tensorboard/           the same as TensorBoard scalars (if tensorboard is installed)
+
+On CUDA: bf16 autocast, channels-last and optionally ``torch.compile``. Under torchrun (or any initialised
+process group) the model is wrapped in DDP with synchronised batch norm, each process trains on its
+share of every batch (``batch_size / world`` frames) and only rank 0 writes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import io
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from torch.utils.data import BatchSampler, DataLoader, Dataset, DistributedSampler
+
+from avh.errors import AvhError
+from avh.model.data import MapsDataset
+from avh.model.distributed import setup, synchronise_batch_norm
+from avh.model.losses import avh_loss
+from avh.model.network import AVHNet, ModelConfig
+from avh.storage import atomic_path, read_json, write_json
+
+LOG_FIELDS = (
+    "epoch",
+    "loss",
+    "texture",
+    "displacement",
+    "val_loss",
+    "val_texture",
+    "val_displacement",
+    "lr",
+    "seconds",
+)
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation (defaults: the paper's values)."""
+
+    epochs: int = 500
+    batch_size: int = 8
+    """Frames per optimiser step, over all processes together."""
+    lr: float = 0.00131
+    gamma: float = 0.99
+    """Learning-rate decay per epoch."""
+    beta1: float = 0.9
+    beta2: float = 0.999
+    seed: int = 0
+    device: str = "auto"
+    """'auto' (CUDA if available), 'cpu', 'cuda' or 'cuda:N'."""
+    mixed_precision: bool = True
+    """bf16 autocast (CUDA only)."""
+    channels_last: bool = True
+    """Channels-last memory format (CUDA only)."""
+    compile: bool = False
+    """torch.compile the model (CUDA only)."""
+    checkpoint_every: int = 1
+    """Epochs between resume checkpoints (the last epoch always writes one)."""
+    num_workers: int = 0
+    """DataLoader workers, for datasets other than the in-memory MapsDataset."""
+    progress: bool = True
+    tensorboard: bool = True
+
+
+@dataclass
+class Runtime:
+    """What the device allows of the config: only CUDA gets autocast, channels-last and compile."""
+
+    device: torch.device
+    autocast: bool
+    channels_last: bool
+    compile: bool
+
+
+def runtime(config: TrainConfig, device: torch.device) -> Runtime:
+    cuda = device.type == "cuda"
+    return Runtime(
+        device, cuda and config.mixed_precision, cuda and config.channels_last, cuda and config.compile
+    )
+
+
+@dataclass
+class TrainResult:
+    epochs: int
+    final_val_loss: float
+    best_val_loss: float
+    best_epoch: int
+    seconds: float
+    """Training time summed over every session of the run (resumes included)."""
+
+
+def train(
+    train_data: Dataset,
+    val_data: Dataset,
+    model_config: ModelConfig,
+    config: TrainConfig,
+    out: str | os.PathLike,
+    resume: bool = False,
+    dataset_path: str | None = None,
+) -> TrainResult:
+    """Train an :class:`AVHNet` on ``train_data``, validating on ``val_data`` every epoch, into ``out``."""
+    out = Path(out)
+    proc = setup(config.device)
+    rt = runtime(config, proc.device)
+    if config.batch_size % proc.world:
+        raise AvhError(f"batch size {config.batch_size} is not divisible by the {proc.world} processes")
+    last_path = out / "checkpoints" / "last.pt"
+    if last_path.exists() and not resume:
+        raise AvhError(
+            f"{out}: already holds a training run; pass --resume to continue it or choose another --out"
+        )
+    config_record = {
+        "model": dataclasses.asdict(model_config),
+        "train": dataclasses.asdict(config),
+        "dataset": dataset_path,
+    }
+    if resume and last_path.exists():
+        _check_same_model(out / "config.json", model_config)
+    if proc.main:
+        write_json(out / "config.json", config_record)
+
+    torch.manual_seed(config.seed)
+    model: nn.Module = AVHNet.from_config(model_config).to(proc.device)
+    if proc.world > 1:  # before the optimizer: the synchronised layers have new parameter objects
+        model = synchronise_batch_norm(model, proc.device)
+    if rt.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2))
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.gamma)
+    state: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": -1, "seconds": 0.0, "log": []}
+    if resume and last_path.exists():
+        ckpt = load_checkpoint(last_path, proc.device)
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        _set_rng(ckpt["rng"])
+        state = {k: ckpt[k] for k in state}
+
+    network: nn.Module = model
+    if proc.world > 1:
+        ids = [proc.device.index] if proc.device.type == "cuda" else None
+        network = nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    if rt.compile:
+        network = torch.compile(network)
+
+    sampler = DistributedSampler(
+        train_data, num_replicas=proc.world, rank=proc.rank, shuffle=True, seed=config.seed
+    )
+    batches = BatchSampler(sampler, config.batch_size // proc.world, drop_last=False)
+    fetch_train = _fetcher(train_data, batches, proc.device, config.num_workers)
+    val_batches = list(BatchSampler(range(len(val_data)), config.batch_size, drop_last=False))
+    fetch_val = _fetcher(val_data, val_batches, proc.device, config.num_workers)
+
+    writer = _tensorboard(out / "tensorboard", state["epoch"]) if proc.main and config.tensorboard else None
+    bar = _progress(config.epochs, len(batches), state["epoch"]) if proc.main and config.progress else None
+    with bar or contextlib.nullcontext():
+        for epoch in range(state["epoch"], config.epochs):
+            start = time.perf_counter()
+            sampler.set_epoch(epoch)
+            network.train()
+            sums = torch.zeros(3, device=proc.device)
+            for step, batch in enumerate(fetch_train()):
+                with torch.autocast(proc.device.type, torch.bfloat16, enabled=rt.autocast):
+                    texture, displacement = network(batch["pose"])
+                losses = avh_loss(texture, displacement, batch)
+                optimizer.zero_grad(set_to_none=True)
+                losses["total"].backward()
+                optimizer.step()
+                sums += torch.stack([losses[k].detach() for k in ("total", "texture", "displacement")]) * len(
+                    batch["pose"]
+                )
+                if bar:
+                    bar.step(epoch, step, losses["total"].item())
+            if proc.world > 1:
+                torch.distributed.all_reduce(sums)
+            train_losses = (sums / len(train_data)).tolist()
+            lr = scheduler.get_last_lr()[0]
+            scheduler.step()
+            val = evaluate_loss(network, fetch_val, len(val_data), rt)
+            state["seconds"] += time.perf_counter() - start
+            state["epoch"] = epoch + 1
+            row = dict(zip(LOG_FIELDS, [epoch, *train_losses, *val, lr, state["seconds"]], strict=True))
+            state["log"].append(row)
+            improved = val[0] < state["best_val"]
+            if improved:
+                state["best_val"], state["best_epoch"] = val[0], epoch
+            if proc.main:
+                if improved:
+                    save_model(out / "best.pt", model, model_config, epoch=epoch, val_loss=val[0])
+                if state["epoch"] % config.checkpoint_every == 0 or state["epoch"] == config.epochs:
+                    _save_checkpoint(last_path, model, optimizer, scheduler, state)
+                _write_log(out / "log.csv", state["log"])
+                if writer:
+                    for key in LOG_FIELDS[1:-1]:
+                        writer.add_scalar(key, row[key], epoch)
+                    writer.flush()
+                if bar:
+                    bar.epoch_done(epoch, train_losses[0], val[0])
+    if writer:
+        writer.close()
+    final = state["log"][-1]["val_loss"] if state["log"] else math.nan
+    return TrainResult(state["epoch"], final, state["best_val"], state["best_epoch"], state["seconds"])
+
+
+def evaluate_loss(network: nn.Module, fetch, n: int, rt: Runtime) -> list[float]:
+    """Mean over ``n`` frames of (total, texture, displacement) loss, in eval mode."""
+    network.eval()
+    sums = torch.zeros(3, device=rt.device)
+    with torch.no_grad(), torch.autocast(rt.device.type, torch.bfloat16, enabled=rt.autocast):
+        for batch in fetch():
+            losses = avh_loss(*network(batch["pose"]), batch)
+            sums += torch.stack([losses[k].float() for k in ("total", "texture", "displacement")]) * len(
+                batch["pose"]
+            )
+    return (sums / n).tolist()
+
+
+def _fetcher(data: Dataset, batches, device: torch.device, num_workers: int):
+    """A callable that yields the batches of ``batches`` (index lists) as dicts of tensors on ``device``."""
+    if isinstance(data, MapsDataset):
+        on_device = data.to(device)
+
+        def fetch_maps() -> Iterator[dict[str, torch.Tensor]]:
+            for indices in batches:
+                yield on_device.batch(indices)
+
+        return fetch_maps
+    loader = DataLoader(
+        data, batch_sampler=batches, num_workers=num_workers, pin_memory=device.type == "cuda"
+    )
+
+    def fetch_loader() -> Iterator[dict[str, torch.Tensor]]:
+        for batch in loader:
+            yield {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+    return fetch_loader
+
+
+def save_model(path: Path, model: nn.Module, model_config: ModelConfig, **extra: Any) -> None:
+    """Write the weights and config of ``model`` (no optimizer state), atomically."""
+    _save(path, {"model": _cpu_state(model), "model_config": dataclasses.asdict(model_config), **extra})
+
+
+def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> AVHNet:
+    """An :class:`AVHNet` in eval mode from a file written by :func:`save_model`."""
+    ckpt = load_checkpoint(Path(path), torch.device(device))
+    try:
+        model = AVHNet.from_config(ModelConfig(**ckpt["model_config"]))
+        model.load_state_dict(ckpt["model"])
+    except (KeyError, TypeError, RuntimeError) as exc:
+        raise AvhError(f"{path}: not an avh model checkpoint ({type(exc).__name__}: {exc})") from None
+    return model.to(device).eval()
+
+
+def load_checkpoint(path: Path, device: torch.device) -> dict[str, Any]:
+    """``torch.load`` with ``weights_only=True``: tensors and plain containers only, never code."""
+    if not path.is_file():
+        raise AvhError(f"{path}: file not found")
+    try:
+        return torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # torch raises many types for a corrupt or foreign file
+        raise AvhError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+
+
+def _cpu_state(model: nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().cpu() for k, v in model.state_dict().items()}
+
+
+def _save(path: Path, data: dict[str, Any]) -> None:
+    buffer = io.BytesIO()
+    torch.save(data, buffer)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buffer.getvalue())
+
+
+def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, state: dict[str, Any]) -> None:
+    _save(
+        path,
+        {
+            "model": _cpu_state(model),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "rng": _get_rng(),
+            **state,
+        },
+    )
+
+
+def _get_rng() -> dict[str, Any]:
+    rng: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        rng["cuda"] = torch.cuda.get_rng_state_all()
+    return rng
+
+
+def _set_rng(rng: dict[str, Any]) -> None:
+    torch.set_rng_state(rng["torch"].cpu())
+    if "cuda" in rng and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([s.cpu() for s in rng["cuda"]])
+
+
+def _check_same_model(path: Path, model_config: ModelConfig) -> None:
+    before = read_json(path).get("model")
+    if before != dataclasses.asdict(model_config):
+        raise AvhError(
+            f"{path}: the run was trained with model {before}, not {dataclasses.asdict(model_config)}"
+        )
+
+
+def _write_log(path: Path, rows: list[dict[str, Any]]) -> None:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, LOG_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _tensorboard(log_dir: Path, start_epoch: int):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(log_dir), purge_step=start_epoch)
+
+
+class _PlainProgress(contextlib.AbstractContextManager):
+    """One line per epoch with the losses and the estimated time left."""
+
+    def __init__(self, epochs: int, steps: int, start: int) -> None:
+        self.epochs, self.start, self.t0 = epochs, start, time.perf_counter()
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def step(self, epoch: int, step: int, loss: float) -> None:
+        return None
+
+    def epoch_done(self, epoch: int, loss: float, val: float) -> None:
+        done = epoch + 1 - self.start
+        eta = (time.perf_counter() - self.t0) / done * (self.epochs - epoch - 1)
+        print(f"epoch {epoch + 1}/{self.epochs}  loss {loss:.3e}  val {val:.3e}  ETA {eta:.0f} s", flush=True)
+
+
+def _progress(epochs: int, steps: int, start: int):
+    try:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    except ImportError:
+        return _PlainProgress(epochs, steps, start)
+
+    class _RichProgress(contextlib.AbstractContextManager):
+        def __init__(self) -> None:
+            self.bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("loss {task.fields[loss]}  val {task.fields[val]}"),
+                TimeRemainingColumn(),
+            )
+            self.task = self.bar.add_task(
+                "train", total=epochs * steps, completed=start * steps, loss="-", val="-"
+            )
+            self.steps = steps
+
+        def __enter__(self) -> _RichProgress:
+            self.bar.start()
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            self.bar.stop()
+
+        def step(self, epoch: int, step: int, loss: float) -> None:
+            self.bar.update(
+                self.task,
+                completed=epoch * self.steps + step + 1,
+                loss=f"{loss:.3e}",
+                description=f"epoch {epoch + 1}/{epochs}",
+            )
+
+        def epoch_done(self, epoch: int, loss: float, val: float) -> None:
+            self.bar.update(self.task, val=f"{val:.3e}")
+
+    return _RichProgress()

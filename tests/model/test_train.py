@@ -1,0 +1,69 @@
+import csv
+
+import pytest
+import torch
+
+from avh.errors import AvhError
+from avh.model.data import smooth_splits
+from avh.model.network import ModelConfig
+from avh.model.train import TrainConfig, load_checkpoint, load_model, runtime, train
+
+
+def test_tiny_model_overfits_a_few_frames(tmp_path, tiny_model, tiny_config):
+    data = smooth_splits(4, 2, resolution=16, n_joints=3)
+    result = train(data.train, data.train, tiny_model, tiny_config(epochs=60, lr=0.005), tmp_path / "run")
+    rows = list(csv.DictReader((tmp_path / "run" / "log.csv").open()))
+    assert len(rows) == 60 and result.epochs == 60
+    assert float(rows[-1]["loss"]) < 0.1 * float(rows[0]["loss"])
+    assert result.best_val_loss < 0.1 * float(rows[0]["val_loss"])
+
+
+def test_resume_continues_exactly(tmp_path, tiny_splits, tiny_model, tiny_config):
+    config = tiny_config(epochs=4)
+    full = train(tiny_splits.train, tiny_splits.val, tiny_model, config, tmp_path / "full")
+    train(tiny_splits.train, tiny_splits.val, tiny_model, tiny_config(epochs=2), tmp_path / "part")
+    resumed = train(tiny_splits.train, tiny_splits.val, tiny_model, config, tmp_path / "part", resume=True)
+    assert resumed.epochs == 4 and resumed.final_val_loss == full.final_val_loss
+    a, b = (
+        load_checkpoint(tmp_path / r / "checkpoints" / "last.pt", torch.device("cpu"))
+        for r in ("full", "part")
+    )
+    for key, value in a["model"].items():
+        assert torch.equal(value, b["model"][key]), key
+    assert a["scheduler"] == b["scheduler"] and a["log"][:2] != [] and len(b["log"]) == 4
+    assert [r["loss"] for r in a["log"]] == [r["loss"] for r in b["log"]]
+    assert len(list(csv.DictReader((tmp_path / "part" / "log.csv").open()))) == 4
+
+
+def test_run_folder_holds_best_model_log_and_guards(tmp_path, tiny_splits, tiny_model, tiny_config):
+    run = tmp_path / "run"
+    result = train(tiny_splits.train, tiny_splits.val, tiny_model, tiny_config(tensorboard=True), run)
+    rows = list(csv.DictReader((run / "log.csv").open()))
+    best = min(rows, key=lambda r: float(r["val_loss"]))
+    assert result.best_epoch == int(best["epoch"])
+    ckpt = load_checkpoint(run / "best.pt", torch.device("cpu"))
+    assert ckpt["epoch"] == result.best_epoch and ckpt["val_loss"] == pytest.approx(float(best["val_loss"]))
+    assert [float(r["lr"]) for r in rows] == pytest.approx([0.00131 * 0.99**i for i in range(3)])
+    assert any((run / "tensorboard").iterdir())
+    model = load_model(run / "best.pt")
+    assert not model.training and model.latent == tiny_model.latent
+    with pytest.raises(AvhError, match="--resume"):
+        train(tiny_splits.train, tiny_splits.val, tiny_model, tiny_config(), run)
+    other = ModelConfig(**{**tiny_model.__dict__, "latent": 32})
+    with pytest.raises(AvhError, match="trained with model"):
+        train(tiny_splits.train, tiny_splits.val, other, tiny_config(), run, resume=True)
+
+
+def test_bad_checkpoint_raises_avh_error(tmp_path):
+    (tmp_path / "x.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(AvhError, match="x.pt"):
+        load_model(tmp_path / "x.pt")
+
+
+def test_gpu_options_apply_only_on_cuda():
+    config = TrainConfig(compile=True)
+    cpu = runtime(config, torch.device("cpu"))
+    assert not (cpu.autocast or cpu.channels_last or cpu.compile)
+    cuda = runtime(config, torch.device("cuda", 0))
+    assert cuda.autocast and cuda.channels_last and cuda.compile
+    assert not runtime(TrainConfig(mixed_precision=False), torch.device("cuda")).autocast
