@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from avh.errors import AvhError
-from avh.model.data import MapsDataset, open_dataset, smooth_splits, write_dataset
+from avh.model.data import MapsDataset, downsample, open_dataset, smooth_splits, write_dataset
 
 
 def test_dataset_round_trips_through_disk(tmp_path):
@@ -50,3 +50,17 @@ def test_smooth_maps_are_a_fixed_function_of_the_pose():
     assert not torch.equal(a.texture[0], a.texture[1]) and a.texture.std() > 0.02
     twin = smooth_splits(5, 5, resolution=8, n_joints=2).train
     assert torch.equal(twin.texture, a.texture) and torch.equal(twin.displacement, a.displacement)
+
+
+def test_downsample_keeps_outliers_out_of_the_displacement():
+    data = smooth_splits(2, 1, resolution=16, n_joints=2).train
+    data.displacement[0, :, :2, :2] = torch.tensor([0.01, 0.02, 0.03])[:, None, None]
+    data.displacement[0, 1, 0, 0] = 0.3  # an outlier in the first 2×2 block
+    data.valid[0, 0, :2, :2] = True
+    half = downsample(data, 8)
+    assert half.resolution == 8 and half.texture.dtype == data.texture.dtype
+    torch.testing.assert_close(half.displacement[0, :, 0, 0], torch.tensor([0.01, 0.02, 0.03]))
+    torch.testing.assert_close(half.confidence[0, 0, 0, 0], data.confidence[0, 0, :2, :2].mean())
+    assert downsample(data, 16) is data
+    with pytest.raises(AvhError, match="whole-number"):
+        downsample(data, 6)

@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import Dataset
 
 from avh.errors import AvhError
+from avh.model.network import DISPLACEMENT_RANGE
 from avh.storage import read_exr, read_json, read_png, write_exr, write_json, write_png
 
 FORMAT = "avh-maps"
@@ -45,13 +46,13 @@ class MapsDataset(Dataset):
         visibility: np.ndarray | torch.Tensor,
         valid: np.ndarray | torch.Tensor,
     ) -> None:
-        self.pose = torch.as_tensor(pose, dtype=torch.float32)
-        texture = torch.as_tensor(texture)
+        self.pose = torch.as_tensor(pose, dtype=torch.float32).contiguous()
+        texture = torch.as_tensor(texture).contiguous()
         self.texture = texture if texture.dtype == torch.uint8 else texture.float()
-        self.displacement = torch.as_tensor(displacement, dtype=torch.float32)
-        self.confidence = torch.as_tensor(confidence, dtype=torch.float32)
-        self.visibility = torch.as_tensor(visibility, dtype=torch.float32)
-        self.valid = torch.as_tensor(valid).bool()
+        self.displacement = torch.as_tensor(displacement, dtype=torch.float32).contiguous()
+        self.confidence = torch.as_tensor(confidence, dtype=torch.float32).contiguous()
+        self.visibility = torch.as_tensor(visibility, dtype=torch.float32).contiguous()
+        self.valid = torch.as_tensor(valid).bool().contiguous()
         n, r = len(self.pose), self.texture.shape[-1]
         expected = {
             "pose": (n, self.pose.shape[1], 3),
@@ -221,19 +222,17 @@ def smooth_maps(
 ) -> MapsDataset:
     """Synthetic frames whose maps are a smooth, known function of the pose: random poses (uniform in
     ±pose_scale rad); texture and displacement a sum of low-frequency sinusoids in UV whose amplitudes are a
-    fixed random function of the encoded pose; a disc of valid texels; smooth κ and w with some zero texels;
+    fixed random function of sin(pose); a disc of valid texels; smooth κ and w with some zero texels;
     a few displacement outliers. ``basis_seed`` fixes the function, ``seed`` the poses."""
-    from avh.model.network import encode_pose
-
     fixed = torch.Generator().manual_seed(basis_seed)
     k = 6
-    mix = torch.randn(6 * n_joints, k, generator=fixed) / (3 * n_joints) ** 0.5
+    mix = torch.randn(3 * n_joints, k, generator=fixed) * 1.5 / (3 * n_joints * pose_scale**2 / 3) ** 0.5
     freq = torch.randint(1, 4, (2, k, 2), generator=fixed).float() * torch.pi
     phase = torch.rand(2, k, generator=fixed) * 2 * torch.pi
     colour = torch.rand(2, k, 3, generator=fixed) * 2 - 1
     g = torch.Generator().manual_seed(seed)
     pose = (torch.rand(n, n_joints, 3, generator=g) * 2 - 1) * pose_scale
-    coeff = torch.tanh(encode_pose(pose) @ mix)  # (n, k)
+    coeff = torch.tanh(torch.sin(pose.flatten(1)) @ mix)  # (n, k), each a smooth function of the pose
     t = (torch.arange(resolution) + 0.5) / resolution
     v, u = torch.meshgrid(1 - t, t, indexing="ij")
     waves = torch.sin(freq[..., 0, None, None] * u + freq[..., 1, None, None] * v + phase[..., None, None])
@@ -259,3 +258,28 @@ def smooth_splits(n_train: int, n_val: int, resolution: int, n_joints: int = 23,
         list(range(n_train)),
         list(range(n_train, n_train + n_val)),
     )
+
+
+def downsample(data: MapsDataset, resolution: int) -> MapsDataset:
+    """``data`` at a lower ``resolution`` (R / resolution a whole number): texture, κ and w are block means;
+    displacement the mean of the block's valid inliers (so outliers do not leak into it); a texel is valid
+    when at least half of its block is."""
+    factor = data.resolution // resolution
+    if resolution == data.resolution:
+        return data
+    if resolution > data.resolution or factor * resolution != data.resolution:
+        raise AvhError(
+            f"cannot resample {data.resolution}² maps to {resolution}²: only whole-number reductions"
+        )
+    pool = torch.nn.functional.avg_pool2d
+    batch = data.batch(range(len(data)))
+    inlier = (batch["displacement"].abs() <= DISPLACEMENT_RANGE).all(1, keepdim=True) & batch["valid"]
+    weight = pool(inlier.float(), factor)
+    mean_inlier = pool(batch["displacement"] * inlier, factor) / weight.clamp_min(1e-12)
+    displacement = torch.where(weight > 0, mean_inlier, pool(batch["displacement"], factor))
+    texture = pool(batch["texture"], factor)
+    if data.texture.dtype == torch.uint8:
+        texture = (texture * 255).round().to(torch.uint8)
+    confidence, visibility = pool(batch["confidence"], factor), pool(batch["visibility"], factor)
+    valid = pool(batch["valid"].float(), factor) >= 0.5
+    return MapsDataset(data.pose, texture, displacement, confidence, visibility, valid)

@@ -1,0 +1,141 @@
+"""Evaluation of a trained run on held-out frames, against two baselines.
+
+Metrics, pooled over all evaluated frames: the training losses (masked MSE), texture PSNR over valid
+texels with κ ≥ 0.5, and the mean displacement error (Euclidean, mm) over valid texels with w ≥ 0.5 whose
+target is no outlier. Baselines: the maps of the training frame nearest in pose (Euclidean distance of the
+sin/cos encodings) and the per-texel mean of the training maps (displacement: mean of valid inliers).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from avh.model.data import MapsDataset, downsample, open_dataset
+from avh.model.losses import avh_loss
+from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
+from avh.storage import read_json, write_json
+
+Predictor = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+METRICS = ("loss", "texture_loss", "displacement_loss", "psnr_db", "displacement_mm")
+CONFIDENT = 0.5
+
+
+def nearest_frame(train: MapsDataset) -> Predictor:
+    """Predict the maps of the training frame whose encoded pose is nearest."""
+    codes = encode_pose(train.pose)
+
+    def predict(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        nearest = torch.cdist(encode_pose(pose), codes).argmin(1)
+        batch = train.batch(nearest)
+        return batch["texture"], batch["displacement"]
+
+    return predict
+
+
+def mean_maps(train: MapsDataset) -> Predictor:
+    """Predict the same maps for every pose: the per-texel mean of the training maps."""
+    all_frames = train.batch(range(len(train)))
+    texture = all_frames["texture"].mean(0)
+    inlier = (
+        (all_frames["displacement"].abs() <= DISPLACEMENT_RANGE).all(1, keepdim=True) & all_frames["valid"]
+    ).float()
+    displacement = (all_frames["displacement"] * inlier).sum(0) / inlier.sum(0).clamp_min(1)
+
+    def predict(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        n = len(pose)
+        return texture.expand(n, -1, -1, -1), displacement.expand(n, -1, -1, -1)
+
+    return predict
+
+
+def model_predictor(model: AVHNet) -> Predictor:
+    def predict(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        with torch.no_grad():
+            return model(pose)
+
+    return predict
+
+
+def evaluate(predict: Predictor, data: MapsDataset, batch_size: int = 8) -> dict[str, float]:
+    """The metrics of ``predict`` on every frame of ``data``."""
+    sums = dict.fromkeys(("loss", "texture_loss", "displacement_loss", "sq", "n_tex", "mm", "n_disp"), 0.0)
+    for start in range(0, len(data), batch_size):
+        batch = data.batch(range(start, min(start + batch_size, len(data))))
+        texture, displacement = predict(batch["pose"])
+        losses = avh_loss(texture, displacement, batch)
+        n = len(batch["pose"])
+        for key, name in (
+            ("loss", "total"),
+            ("texture_loss", "texture"),
+            ("displacement_loss", "displacement"),
+        ):
+            sums[key] += losses[name].item() * n
+        confident = batch["valid"] & (batch["confidence"] >= CONFIDENT)
+        sums["sq"] += ((texture - batch["texture"]).square() * confident).sum().item()
+        sums["n_tex"] += confident.sum().item() * 3
+        target = batch["displacement"]
+        seen = (
+            batch["valid"]
+            & (batch["visibility"] >= CONFIDENT)
+            & (target.abs() <= DISPLACEMENT_RANGE).all(1, keepdim=True)
+        )[:, 0]
+        sums["mm"] += ((displacement - target).norm(dim=1)[seen]).sum().item() * 1000
+        sums["n_disp"] += seen.sum().item()
+    mse = sums["sq"] / max(sums["n_tex"], 1)
+    return {
+        "loss": sums["loss"] / len(data),
+        "texture_loss": sums["texture_loss"] / len(data),
+        "displacement_loss": sums["displacement_loss"] / len(data),
+        "psnr_db": 10 * math.log10(1 / mse) if mse > 0 else math.inf,
+        "displacement_mm": sums["mm"] / max(sums["n_disp"], 1),
+    }
+
+
+def compare(model: AVHNet, train: MapsDataset, held_out: MapsDataset) -> dict[str, dict[str, float]]:
+    """Metrics of the model and of both baselines on ``held_out``."""
+    model.eval()
+    predictors = {
+        "model": model_predictor(model),
+        "nearest_frame": nearest_frame(train),
+        "mean_maps": mean_maps(train),
+    }
+    return {name: evaluate(predict, held_out) for name, predict in predictors.items()}
+
+
+def evaluate_run(run: str | os.PathLike, dataset: str | os.PathLike | None = None) -> dict:
+    """Evaluate ``run``'s best model on the validation frames of ``dataset`` (default: the one it was
+    trained on) and write ``run/metrics.json``."""
+    from avh.model.train import load_model
+
+    run = Path(run)
+    model = load_model(run / "best.pt")
+    dataset = Path(dataset) if dataset is not None else Path(read_json(run / "config.json")["dataset"])
+    splits = open_dataset(dataset)
+    train, val = (downsample(d, model.resolution) for d in (splits.train, splits.val))
+    results = {
+        "dataset": str(dataset),
+        "frames": splits.val_frames,
+        "resolution": model.resolution,
+        "metrics": compare(model, train, val),
+    }
+    write_json(run / "metrics.json", results)
+    return results
+
+
+def markdown_table(metrics: dict[str, dict[str, float]]) -> str:
+    """The metrics of each predictor as a Markdown table."""
+    lines = [
+        "| predictor | loss | texture loss | displacement loss | PSNR (dB) | displacement (mm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, m in metrics.items():
+        lines.append(
+            f"| {name} | {m['loss']:.3e} | {m['texture_loss']:.3e} | {m['displacement_loss']:.3e} "
+            f"| {m['psnr_db']:.2f} | {m['displacement_mm']:.2f} |"
+        )
+    return "\n".join(lines)
