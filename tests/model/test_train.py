@@ -5,17 +5,20 @@ import torch
 
 from avh.errors import AvhError
 from avh.model.data import smooth_splits
+from avh.model.evaluate import compare
 from avh.model.network import ModelConfig
 from avh.model.train import TrainConfig, load_checkpoint, load_model, runtime, train
 
 
-def test_tiny_model_overfits_a_few_frames(tmp_path, tiny_model, tiny_config):
+def test_tiny_model_overfits_a_few_frames(tmp_path, tiny_config):
     data = smooth_splits(4, 2, resolution=16, n_joints=3)
-    result = train(data.train, data.train, tiny_model, tiny_config(epochs=60, lr=0.005), tmp_path / "run")
+    model_config = ModelConfig(fc=4, latent=32, resolution=16, hidden=32, n_joints=3)
+    result = train(data.train, data.train, model_config, tiny_config(epochs=150, lr=0.01), tmp_path / "run")
     rows = list(csv.DictReader((tmp_path / "run" / "log.csv").open()))
-    assert len(rows) == 60 and result.epochs == 60
-    assert float(rows[-1]["loss"]) < 0.1 * float(rows[0]["loss"])
-    assert result.best_val_loss < 0.1 * float(rows[0]["val_loss"])
+    assert len(rows) == 150 and result.epochs == 150
+    assert float(rows[-1]["loss"]) < 0.02 * float(rows[0]["loss"])
+    metrics = compare(load_model(tmp_path / "run" / "best.pt"), data.train, data.train)
+    assert metrics["model"]["psnr_db"] > metrics["mean_maps"]["psnr_db"] + 10
 
 
 def test_resume_continues_exactly(tmp_path, tiny_splits, tiny_model, tiny_config):
