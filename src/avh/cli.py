@@ -44,6 +44,97 @@ def body_info(
         typer.echo(f"  {i:2d} {joint:<14} SMPL {smpl:<12} parent {parent_name}")
 
 
+PresetOption = Annotated[str | None, typer.Option(help="'paper' or 'cpu' (default: the paper's values)")]
+
+
+def _model_and_train_configs(preset: str | None, **train_overrides):
+    from avh.config import stage_config
+    from avh.model.network import ModelConfig
+    from avh.model.train import TrainConfig
+
+    return stage_config(ModelConfig, "model", preset), stage_config(
+        TrainConfig, "train", preset, **train_overrides
+    )
+
+
+@app.command("train")
+def train_cmd(
+    dataset: Annotated[Path, typer.Argument(help="dataset folder (dataset.json + frames/)")],
+    out: Annotated[Path, typer.Option(help="run folder")],
+    preset: PresetOption = None,
+    epochs: Annotated[
+        int | None, typer.Option(help="epochs in all (with --resume: to continue up to)")
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="continue the run in --out exactly where it stopped")] = False,
+    device: Annotated[str | None, typer.Option(help="'auto', 'cpu' or 'cuda'")] = None,
+    compile: Annotated[bool | None, typer.Option(help="torch.compile the model (CUDA)")] = None,
+    fc: Annotated[int | None, typer.Option(help="feature cuboid side (overrides the preset)")] = None,
+    latent: Annotated[int | None, typer.Option(help="latent pose size (overrides the preset)")] = None,
+    resolution: Annotated[int | None, typer.Option(help="map resolution to train at")] = None,
+) -> None:
+    """Train the pose -> (texture, displacement) network. Under torchrun, trains on every GPU (DDP).
+    With --resume the run's own configs are used (only --epochs, --device and --compile change them)."""
+    import dataclasses
+
+    from avh.model.train import run_configs, train_folder
+
+    if resume and (out / "config.json").exists():
+        model_config, config = run_configs(out, epochs=epochs, device=device, compile=compile)
+    else:
+        model_config, config = _model_and_train_configs(preset, epochs=epochs, device=device, compile=compile)
+        sizes = {"fc": fc, "latent": latent, "resolution": resolution}
+        model_config = dataclasses.replace(model_config, **{k: v for k, v in sizes.items() if v is not None})
+    result = train_folder(dataset, out, model_config, config, resume=resume)
+    typer.echo(
+        f"{out}: {result.epochs} epochs, final validation loss {result.final_val_loss:.4e}, best "
+        f"{result.best_val_loss:.4e} (epoch {result.best_epoch + 1}), {result.seconds / 60:.1f} min"
+    )
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    run: Annotated[Path, typer.Argument(help="run folder written by 'avh train'")],
+    dataset: Annotated[
+        Path | None, typer.Option(help="dataset to evaluate on (default: the training one)")
+    ] = None,
+) -> None:
+    """Evaluate a run's best model and two baselines on validation frames; writes RUN/metrics.json."""
+    from avh.model.evaluate import evaluate_run, markdown_table
+
+    typer.echo(markdown_table(evaluate_run(run, dataset)["metrics"]))
+
+
+@app.command("sweep")
+def sweep_cmd(
+    dataset: Annotated[Path, typer.Argument(help="dataset folder")],
+    configs: Annotated[str, typer.Option(help="fc:latent pairs, e.g. 16:512,32:1024")],
+    out: Annotated[Path, typer.Option(help="folder for the runs and table.md / table.csv")],
+    preset: PresetOption = None,
+    epochs: Annotated[int | None, typer.Option(help="epochs per configuration")] = None,
+) -> None:
+    """Train several network sizes and tabulate them like the paper's Table 1."""
+    from avh.model.sweep import parse_configs, sweep
+
+    pairs = parse_configs(configs)
+    model_config, config = _model_and_train_configs(preset, epochs=epochs)
+    sweep(dataset, pairs, out, model_config, config)
+    typer.echo((out / "table.md").read_text().rstrip())
+
+
+@app.command("export-onnx")
+def export_onnx_cmd(
+    run: Annotated[Path, typer.Argument(help="run folder written by 'avh train'")],
+    out: Annotated[Path, typer.Option(help="ONNX file to write")],
+    opset: Annotated[int, typer.Option(help="ONNX opset (Unity Sentis: 7-15)")] = 15,
+) -> None:
+    """Export a run's best model as one ONNX file."""
+    from avh.model.export import export_onnx
+    from avh.model.train import load_model
+
+    export_onnx(load_model(run / "best.pt"), out, opset)
+    typer.echo(f"wrote {out}")
+
+
 def main() -> None:
     """Entry point: run the app, turning :class:`AvhError` into one line on stderr and exit code 2."""
     try:

@@ -28,16 +28,22 @@ class Process:
         return self.rank == 0
 
 
+def resolve_device(device: str) -> torch.device:
+    """'auto' -> CUDA if available, else CPU; any other name as torch spells it."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
 def setup(device: str = "auto") -> Process:
     """Join the torchrun job described by the environment (WORLD_SIZE > 1), or use an existing process
     group; otherwise a single process. ``device``: 'auto' (CUDA if available), 'cpu' or 'cuda'."""
-    if device == "auto":
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-    cuda = torch.device(device).type == "cuda"
+    single = resolve_device(device)
+    cuda = single.type == "cuda"
     if not dist.is_initialized() and int(os.environ.get("WORLD_SIZE", "1")) > 1:
         dist.init_process_group("nccl" if cuda else "gloo")
     if not dist.is_initialized():
-        return Process(0, 1, torch.device(device))
+        return Process(0, 1, single)
     rank, world = dist.get_rank(), dist.get_world_size()
     if cuda:
         local = int(os.environ.get("LOCAL_RANK", rank % max(torch.cuda.device_count(), 1)))

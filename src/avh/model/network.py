@@ -44,7 +44,7 @@ class ModelConfig:
 
 def encode_pose(pose: torch.Tensor) -> torch.Tensor:
     """(B, J, 3) axis-angle -> (B, 6J) features: sin of every angle value, then cos."""
-    flat = pose.reshape(pose.shape[0], -1)
+    flat = pose.flatten(1)
     return torch.cat([torch.sin(flat), torch.cos(flat)], dim=1)
 
 

@@ -32,7 +32,7 @@ from torch import nn
 from torch.utils.data import BatchSampler, DataLoader, Dataset, DistributedSampler
 
 from avh.errors import AvhError
-from avh.model.data import MapsDataset
+from avh.model.data import MapsDataset, downsample, open_dataset
 from avh.model.distributed import setup, synchronise_batch_norm
 from avh.model.losses import avh_loss
 from avh.model.network import AVHNet, ModelConfig
@@ -218,6 +218,29 @@ def train(
         writer.close()
     final = state["log"][-1]["val_loss"] if state["log"] else math.nan
     return TrainResult(state["epoch"], final, state["best_val"], state["best_epoch"], state["seconds"])
+
+
+def train_folder(
+    dataset: str | os.PathLike,
+    out: str | os.PathLike,
+    model_config: ModelConfig,
+    config: TrainConfig,
+    resume: bool = False,
+) -> TrainResult:
+    """The ``train`` stage: train on a dataset folder (:func:`avh.model.data.open_dataset`), its maps reduced
+    to the model's resolution; the number of joints comes from the dataset."""
+    splits = open_dataset(dataset)
+    model_config = dataclasses.replace(model_config, n_joints=splits.train.n_joints)
+    train_data, val_data = (downsample(d, model_config.resolution) for d in (splits.train, splits.val))
+    return train(train_data, val_data, model_config, config, out, resume, str(Path(dataset).resolve()))
+
+
+def run_configs(run: str | os.PathLike, **overrides: Any) -> tuple[ModelConfig, TrainConfig]:
+    """The configs a run was started with (``run/config.json``), training fields updated by ``overrides``
+    (``None`` values ignored)."""
+    record = read_json(Path(run) / "config.json")
+    train_values = {**record["train"], **{k: v for k, v in overrides.items() if v is not None}}
+    return ModelConfig(**record["model"]), TrainConfig(**train_values)
 
 
 def evaluate_loss(network: nn.Module, fetch, n: int, rt: Runtime) -> list[float]:

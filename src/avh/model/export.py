@@ -1,0 +1,38 @@
+"""ONNX export of a trained network: one file, opset 15 (Unity Sentis imports 7–15), batch size dynamic.
+
+The TorchScript exporter (``dynamo=False``) writes the weights inside the file and folds batch norm; the
+graph uses only Flatten, Sin, Cos, Concat, Gemm, Relu, Unsqueeze, Mul, Add, ConvTranspose, Conv and Tanh
+(plus Constant and Identity).
+Inputs ``pose`` (B, J, 3) axis-angle; outputs ``texture`` (B, 3, R, R) in [0, 1] and ``displacement``
+(B, 3, R, R) in metres.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import torch
+
+from avh.model.network import AVHNet
+from avh.storage import atomic_path
+
+
+def export_onnx(model: AVHNet, path: str | os.PathLike, opset: int = 15) -> None:
+    """Write ``model`` (in eval mode) as a single ONNX file at ``path``, atomically."""
+    model = model.eval()
+    pose = torch.zeros(1, model.n_joints, 3, device=next(model.parameters()).device)
+    with atomic_path(path) as tmp, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        torch.onnx.export(
+            model,
+            (pose,),
+            str(tmp),
+            dynamo=False,
+            opset_version=opset,
+            input_names=["pose"],
+            output_names=["texture", "displacement"],
+            dynamic_axes={"pose": {0: "batch"}, "texture": {0: "batch"}, "displacement": {0: "batch"}},
+            training=torch.onnx.TrainingMode.EVAL,
+            do_constant_folding=True,
+        )

@@ -1,0 +1,83 @@
+"""The paper's Table 1 as an experiment: train each (fc, latent) configuration and tabulate parameters, final
+validation loss, training time and inference speed."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+from pathlib import Path
+
+from avh.errors import AvhError
+from avh.model.distributed import resolve_device
+from avh.model.network import ModelConfig, count_parameters
+from avh.model.speed import inference_fps
+from avh.model.train import TrainConfig, load_model, train_folder
+from avh.storage import atomic_path
+
+COLUMNS = ("fc", "latent", "params", "loss", "time_min", "fps")
+
+
+def parse_configs(text: str) -> list[tuple[int, int]]:
+    """'16:512,32:1024' -> [(16, 512), (32, 1024)]."""
+    try:
+        pairs = [tuple(int(v) for v in item.split(":")) for item in text.split(",") if item.strip()]
+    except ValueError:
+        pairs = []
+    if not pairs or any(len(p) != 2 or min(p) < 1 for p in pairs):
+        raise AvhError(
+            f"--configs {text!r}: expected fc:latent pairs separated by commas, e.g. 16:512,32:1024"
+        )
+    return pairs  # type: ignore[return-value]
+
+
+def sweep(
+    dataset: str | os.PathLike,
+    configs: list[tuple[int, int]],
+    out: str | os.PathLike,
+    model_config: ModelConfig,
+    config: TrainConfig,
+) -> list[dict[str, float]]:
+    """Train each (fc, latent) into ``out/fc{fc}-latent{latent}`` (an existing run is resumed, a finished one
+    kept) and write ``out/table.md`` and ``out/table.csv``. fps: batch 1, fp32, on the training device."""
+    out = Path(out)
+    rows = []
+    for fc, latent in configs:
+        run = out / f"fc{fc}-latent{latent}"
+        result = train_folder(
+            dataset, run, dataclasses.replace(model_config, fc=fc, latent=latent), config, resume=True
+        )
+        device = resolve_device(config.device)
+        model = load_model(run / "best.pt", device)
+        rows.append(
+            {
+                "fc": fc,
+                "latent": latent,
+                "params": count_parameters(model),
+                "loss": result.final_val_loss,
+                "time_min": result.seconds / 60,
+                "fps": inference_fps(model, model.n_joints, device),
+            }
+        )
+    write_table(out, rows)
+    return rows
+
+
+def _params(n: int) -> str:
+    return f"{n / 1e6:.1f} M" if n >= 1e6 else f"{n / 1e3:.0f} K"
+
+
+def write_table(out: Path, rows: list[dict[str, float]]) -> None:
+    """``out/table.csv`` (raw numbers) and ``out/table.md`` (as the paper prints them)."""
+    with atomic_path(out / "table.csv") as tmp, tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["| fc | latent | params | loss (·10⁻³) | time (min) | fps |", "|---|---|---|---|---|---|"]
+    lines += [
+        f"| {r['fc']} | {r['latent']} | {_params(int(r['params']))} | {r['loss'] * 1e3:.2f} "
+        f"| {r['time_min']:.1f} | {r['fps']:.1f} |"
+        for r in rows
+    ]
+    with atomic_path(out / "table.md") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")

@@ -1,0 +1,28 @@
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+from avh.model.export import export_onnx
+from avh.model.network import AVHNet
+
+
+def test_onnx_matches_torch(tmp_path):
+    torch.manual_seed(0)
+    model = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16)
+    model.train()
+    for _ in range(2):  # give batch norm non-trivial running statistics
+        model(torch.randn(4, 3, 3))
+    model.eval()
+    export_onnx(model, tmp_path / "m.onnx")
+    assert [p.name for p in tmp_path.iterdir()] == ["m.onnx"]  # one file, no external data
+    graph = onnx.load(str(tmp_path / "m.onnx"))
+    assert graph.opset_import[0].version == 15
+    assert "BatchNormalization" not in {node.op_type for node in graph.graph.node}
+    pose = torch.randn(2, 3, 3)
+    with torch.no_grad():
+        texture, displacement = model(pose)
+    session = ort.InferenceSession(str(tmp_path / "m.onnx"), providers=["CPUExecutionProvider"])
+    out_texture, out_displacement = session.run(None, {"pose": pose.numpy()})
+    np.testing.assert_allclose(out_texture, texture.numpy(), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(out_displacement, displacement.numpy(), atol=1e-6, rtol=0)
