@@ -137,8 +137,7 @@ def write_dataset(root: str | os.PathLike, splits: MapsSplits) -> None:
     ):
         entries[name] = []
         for i, frame in enumerate(frames):
-            item = {key: value[0] for key, value in _raw(data, i).items()}
-            write_frame(frame_dir(root, frame), item)
+            write_frame(frame_dir(root, frame), {key: getattr(data, key)[i] for key in KEYS})  # uint8 kept
             entries[name].append({"frame": int(frame), "pose": data.pose[i].tolist()})
     write_json(
         Path(root) / "dataset.json",
@@ -150,12 +149,6 @@ def write_dataset(root: str | os.PathLike, splits: MapsSplits) -> None:
             **entries,
         },
     )
-
-
-def _raw(data: MapsDataset, i: int) -> dict[str, torch.Tensor]:
-    item = data.batch([i])
-    item["texture"] = data.texture[i : i + 1]  # keep uint8 exactly
-    return item
 
 
 def read_frame(folder: Path, resolution: int) -> dict[str, np.ndarray]:

@@ -187,7 +187,7 @@ def train(
                 sums += torch.stack([losses[k].detach() for k in ("total", "texture", "displacement")]) * len(
                     batch["pose"]
                 )
-                if bar:
+                if bar and (step % 10 == 0 or step == len(batches) - 1):  # .item() waits for the GPU
                     bar.step(epoch, step, losses["total"].item())
             if proc.world > 1:
                 torch.distributed.all_reduce(sums)
