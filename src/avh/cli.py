@@ -72,7 +72,8 @@ def train_cmd(
     latent: Annotated[int | None, typer.Option(help="latent pose size (overrides the preset)")] = None,
     resolution: Annotated[int | None, typer.Option(help="map resolution to train at")] = None,
 ) -> None:
-    """Train the pose -> (texture, displacement) network. Under torchrun, trains on every GPU (DDP).
+    """Train the pose -> (texture, displacement) network; under torchrun on every GPU (DDP).
+
     With --resume the run's own configs are used (only --epochs, --device and --compile change them)."""
     import dataclasses
 
