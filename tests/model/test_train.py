@@ -70,3 +70,30 @@ def test_gpu_options_apply_only_on_cuda():
     cuda = runtime(config, torch.device("cuda", 0))
     assert cuda.autocast and cuda.channels_last and cuda.compile
     assert not runtime(TrainConfig(mixed_precision=False), torch.device("cuda")).autocast
+
+
+def test_killed_run_resumes_from_its_last_checkpoint_exactly(
+    tmp_path, tiny_splits, tiny_model, tiny_config, monkeypatch
+):
+    import avh.model.train as train_module
+
+    config = tiny_config(epochs=5, checkpoint_every=2)
+    full = train(tiny_splits.train, tiny_splits.val, tiny_model, config, tmp_path / "full")
+    write_log = train_module._write_log
+
+    def killed_after_epoch_3(path, rows):
+        write_log(path, rows)
+        if len(rows) == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "_write_log", killed_after_epoch_3)
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_splits.train, tiny_splits.val, tiny_model, config, tmp_path / "killed")
+    assert load_checkpoint(tmp_path / "killed" / "checkpoints" / "last.pt", torch.device("cpu"))["epoch"] == 2
+    monkeypatch.setattr(train_module, "_write_log", write_log)
+    resumed = train(tiny_splits.train, tiny_splits.val, tiny_model, config, tmp_path / "killed", resume=True)
+    assert resumed.final_val_loss == full.final_val_loss and resumed.best_epoch == full.best_epoch
+    a, b = (
+        load_checkpoint(tmp_path / r / "best.pt", torch.device("cpu"))["model"] for r in ("full", "killed")
+    )
+    assert all(torch.equal(v, b[k]) for k, v in a.items())

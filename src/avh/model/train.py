@@ -72,8 +72,9 @@ class TrainConfig:
     """Channels-last memory format (CUDA only)."""
     compile: bool = False
     """torch.compile the model (CUDA only)."""
-    checkpoint_every: int = 1
-    """Epochs between resume checkpoints (the last epoch always writes one)."""
+    checkpoint_every: int = 5
+    """Epochs between resume checkpoints (the last epoch always writes one); a killed run repeats at most
+    this many epochs, exactly."""
     num_workers: int = 0
     """DataLoader workers, for datasets other than the in-memory MapsDataset."""
     progress: bool = True
@@ -137,6 +138,8 @@ def train(
     if proc.main:
         write_json(out / "config.json", config_record)
 
+    if proc.device.type == "cuda":
+        torch.backends.cudnn.benchmark = True  # fixed shapes: pick the fastest convolution algorithms once
     torch.manual_seed(config.seed)
     model: nn.Module = AVHNet.from_config(model_config).to(proc.device)
     if proc.world > 1:  # before the optimizer: the synchronised layers have new parameter objects
@@ -171,7 +174,11 @@ def train(
 
     writer = _tensorboard(out / "tensorboard", state["epoch"]) if proc.main and config.tensorboard else None
     bar = _progress(config.epochs, len(batches), state["epoch"]) if proc.main and config.progress else None
-    with bar or contextlib.nullcontext():
+    with contextlib.ExitStack() as stack:
+        if writer:
+            stack.callback(writer.close)
+        if bar:
+            stack.enter_context(bar)
         for epoch in range(state["epoch"], config.epochs):
             start = time.perf_counter()
             sampler.set_epoch(epoch)
@@ -214,8 +221,6 @@ def train(
                     writer.flush()
                 if bar:
                     bar.epoch_done(epoch, train_losses[0], val[0])
-    if writer:
-        writer.close()
     final = state["log"][-1]["val_loss"] if state["log"] else math.nan
     return TrainResult(state["epoch"], final, state["best_val"], state["best_epoch"], state["seconds"])
 
