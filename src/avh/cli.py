@@ -6,6 +6,7 @@ Thin by design: parse arguments, build the stage's config, call the stage. Error
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -86,7 +87,8 @@ def train_cmd(
         sizes = {"fc": fc, "latent": latent, "resolution": resolution}
         model_config = dataclasses.replace(model_config, **{k: v for k, v in sizes.items() if v is not None})
     result = train_folder(dataset, out, model_config, config, resume=resume)
-    typer.echo(
+    if os.environ.get("RANK", "0") == "0":  # under torchrun, one summary
+        typer.echo(
         f"{out}: {result.epochs} epochs, final validation loss {result.final_val_loss:.4e}, best "
         f"{result.best_val_loss:.4e} (epoch {result.best_epoch + 1}), {result.seconds / 60:.1f} min"
     )

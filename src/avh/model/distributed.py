@@ -22,6 +22,8 @@ class Process:
     rank: int
     world: int
     device: torch.device
+    owns_group: bool = False
+    """Whether :func:`setup` created the process group (and :func:`teardown` should destroy it)."""
 
     @property
     def main(self) -> bool:
@@ -40,7 +42,8 @@ def setup(device: str = "auto") -> Process:
     group; otherwise a single process. ``device``: 'auto' (CUDA if available), 'cpu' or 'cuda'."""
     single = resolve_device(device)
     cuda = single.type == "cuda"
-    if not dist.is_initialized() and int(os.environ.get("WORLD_SIZE", "1")) > 1:
+    owns = not dist.is_initialized() and int(os.environ.get("WORLD_SIZE", "1")) > 1
+    if owns:
         dist.init_process_group("nccl" if cuda else "gloo")
     if not dist.is_initialized():
         return Process(0, 1, single)
@@ -48,8 +51,14 @@ def setup(device: str = "auto") -> Process:
     if cuda:
         local = int(os.environ.get("LOCAL_RANK", rank % max(torch.cuda.device_count(), 1)))
         torch.cuda.set_device(local)
-        return Process(rank, world, torch.device("cuda", local))
-    return Process(rank, world, torch.device("cpu"))
+        return Process(rank, world, torch.device("cuda", local), owns)
+    return Process(rank, world, torch.device("cpu"), owns)
+
+
+def teardown(proc: Process) -> None:
+    """Destroy the process group if :func:`setup` created it."""
+    if proc.owns_group:
+        dist.destroy_process_group()
 
 
 class _SumOverProcesses(torch.autograd.Function):

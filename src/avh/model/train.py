@@ -10,7 +10,9 @@ A run folder holds::
 
 On CUDA: bf16 autocast, channels-last and optionally ``torch.compile``. Under torchrun (or any initialised
 process group) the model is wrapped in DDP with synchronised batch norm, each process trains on its
-share of every batch (``batch_size / world`` frames) and only rank 0 writes.
+share of every batch (``batch_size / world`` frames) and only rank 0 writes::
+
+    torchrun --nproc_per_node 2 -m avh train DATASET --out RUN --preset paper
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from torch.utils.data import BatchSampler, DataLoader, Dataset, DistributedSampl
 
 from avh.errors import AvhError
 from avh.model.data import MapsDataset, downsample, open_dataset
-from avh.model.distributed import setup, synchronise_batch_norm
+from avh.model.distributed import setup, synchronise_batch_norm, teardown
 from avh.model.losses import avh_loss
 from avh.model.network import AVHNet, ModelConfig
 from avh.storage import atomic_path, read_json, write_json
@@ -175,6 +177,7 @@ def train(
     writer = _tensorboard(out / "tensorboard", state["epoch"]) if proc.main and config.tensorboard else None
     bar = _progress(config.epochs, len(batches), state["epoch"]) if proc.main and config.progress else None
     with contextlib.ExitStack() as stack:
+        stack.callback(teardown, proc)
         if writer:
             stack.callback(writer.close)
         if bar:
