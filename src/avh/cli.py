@@ -100,11 +100,12 @@ def evaluate_cmd(
     dataset: Annotated[
         Path | None, typer.Option(help="dataset to evaluate on (default: the training one)")
     ] = None,
+    device: Annotated[str, typer.Option(help="'auto', 'cpu' or 'cuda'")] = "auto",
 ) -> None:
     """Evaluate a run's best model and two baselines on validation frames; writes RUN/metrics.json."""
     from avh.model.evaluate import evaluate_run, markdown_table
 
-    typer.echo(markdown_table(evaluate_run(run, dataset)["metrics"]))
+    typer.echo(markdown_table(evaluate_run(run, dataset, device)["metrics"]))
 
 
 @app.command("sweep")

@@ -107,16 +107,20 @@ def compare(model: AVHNet, train: MapsDataset, held_out: MapsDataset) -> dict[st
     return {name: evaluate(predict, held_out) for name, predict in predictors.items()}
 
 
-def evaluate_run(run: str | os.PathLike, dataset: str | os.PathLike | None = None) -> dict:
+def evaluate_run(
+    run: str | os.PathLike, dataset: str | os.PathLike | None = None, device: str = "auto"
+) -> dict:
     """Evaluate ``run``'s best model on the validation frames of ``dataset`` (default: the one it was
     trained on) and write ``run/metrics.json``."""
+    from avh.model.distributed import resolve_device
     from avh.model.train import load_model
 
     run = Path(run)
-    model = load_model(run / "best.pt")
+    where = resolve_device(device)
+    model = load_model(run / "best.pt", where)
     dataset = Path(dataset) if dataset is not None else Path(read_json(run / "config.json")["dataset"])
     splits = open_dataset(dataset)
-    train, val = (downsample(d, model.resolution) for d in (splits.train, splits.val))
+    train, val = (downsample(d, model.resolution).to(where) for d in (splits.train, splits.val))
     results = {
         "dataset": str(dataset),
         "frames": splits.val_frames,
