@@ -32,6 +32,14 @@ from avh.storage import read_exr, read_json, read_png, write_exr, write_json, wr
 
 FORMAT = "avh-maps"
 KEYS = ("pose", "texture", "displacement", "confidence", "visibility", "valid")
+FILES = {
+    "texture": "texture.png",
+    "displacement": "displacement.exr",
+    "confidence": "confidence.exr",
+    "visibility": "visibility_w.exr",
+    "valid": "valid.png",
+}
+"""Each map's file in a frame folder."""
 
 
 class MapsDataset(Dataset):
@@ -121,11 +129,11 @@ def write_frame(folder: str | os.PathLike, item: dict[str, Any]) -> None:
     texture = arrays["texture"]
     if texture.dtype != np.uint8:
         texture = np.round(np.clip(texture, 0, 1) * 255).astype(np.uint8)
-    write_png(folder / "texture.png", texture.transpose(1, 2, 0))
-    write_exr(folder / "displacement.exr", arrays["displacement"].transpose(1, 2, 0))
-    write_exr(folder / "confidence.exr", arrays["confidence"][0])
-    write_exr(folder / "visibility_w.exr", arrays["visibility"][0])
-    write_png(folder / "valid.png", arrays["valid"][0].astype(np.uint8) * 255)
+    write_png(folder / FILES["texture"], texture.transpose(1, 2, 0))
+    write_exr(folder / FILES["displacement"], arrays["displacement"].transpose(1, 2, 0))
+    write_exr(folder / FILES["confidence"], arrays["confidence"][0])
+    write_exr(folder / FILES["visibility"], arrays["visibility"][0])
+    write_png(folder / FILES["valid"], arrays["valid"][0].astype(np.uint8) * 255)
 
 
 def write_dataset(root: str | os.PathLike, splits: MapsSplits) -> None:
@@ -152,27 +160,17 @@ def write_dataset(root: str | os.PathLike, splits: MapsSplits) -> None:
 
 
 def read_frame(folder: Path, resolution: int) -> dict[str, np.ndarray]:
-    """Read one frame folder; a missing file or a map of the wrong size raises :class:`AvhError`."""
-    maps = {
-        "texture": read_png(folder / "texture.png"),
-        "displacement": read_exr(folder / "displacement.exr"),
-        "confidence": read_exr(folder / "confidence.exr"),
-        "visibility": read_exr(folder / "visibility_w.exr"),
-        "valid": read_png(folder / "valid.png"),
-    }
-    files = {
-        "texture": "texture.png",
-        "displacement": "displacement.exr",
-        "confidence": "confidence.exr",
-        "visibility": "visibility_w.exr",
-        "valid": "valid.png",
-    }
-    for key, array in maps.items():
-        channels = 3 if key in ("texture", "displacement") else 1
-        shape = (resolution, resolution, 3) if channels == 3 else (resolution, resolution)
+    """Read one frame folder as (C, R, R) arrays; a missing file or a map of the wrong size raises
+    :class:`AvhError`."""
+    maps = {}
+    for key, name in FILES.items():
+        array = read_png(folder / name) if name.endswith(".png") else read_exr(folder / name)
+        shape = (
+            (resolution, resolution, 3) if key in ("texture", "displacement") else (resolution, resolution)
+        )
         if array.shape != shape:
-            raise AvhError(f"{folder / files[key]}: shape {array.shape}, expected {shape}")
-        maps[key] = array.transpose(2, 0, 1) if channels == 3 else array[None]
+            raise AvhError(f"{folder / name}: shape {array.shape}, expected {shape}")
+        maps[key] = array.transpose(2, 0, 1) if array.ndim == 3 else array[None]
     maps["valid"] = maps["valid"] > 0
     return maps
 
@@ -219,7 +217,8 @@ def smooth_maps(
     a few displacement outliers. ``basis_seed`` fixes the function, ``seed`` the poses."""
     fixed = torch.Generator().manual_seed(basis_seed)
     k = 6
-    mix = torch.randn(3 * n_joints, k, generator=fixed) * 1.5 / (3 * n_joints * pose_scale**2 / 3) ** 0.5
+    # sin(angle) has variance ≈ pose_scale² / 3; summed over 3·n_joints angles, n_joints · pose_scale²
+    mix = torch.randn(3 * n_joints, k, generator=fixed) * 1.5 / (n_joints * pose_scale**2) ** 0.5
     freq = torch.randint(1, 4, (2, k, 2), generator=fixed).float() * torch.pi
     phase = torch.rand(2, k, generator=fixed) * 2 * torch.pi
     colour = torch.rand(2, k, 3, generator=fixed) * 2 - 1
