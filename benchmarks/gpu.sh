@@ -3,6 +3,8 @@
 # inference fps at batch 1 for fp32 eager, bf16 + channels-last, torch.compile and CUDA graphs, in one run.
 # Writes $OUT/results.md and $OUT/results.json. Extra arguments go to train_bench.py (e.g. --seconds 10).
 # Goal on one H100: >= 490 fps, and 500 epochs x 100 frames in <= 15 minutes.
+# PY picks the interpreter (default .venv/bin/python, which needs a CUDA build of torch:
+# TORCH_SPEC=torch make setup).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
