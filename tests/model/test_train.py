@@ -97,3 +97,25 @@ def test_killed_run_resumes_from_its_last_checkpoint_exactly(
         load_checkpoint(tmp_path / r / "best.pt", torch.device("cpu"))["model"] for r in ("full", "killed")
     )
     assert all(torch.equal(v, b[k]) for k, v in a.items())
+
+
+class _ItemsOnly(torch.utils.data.Dataset):
+    """Any Dataset of dicts (not a MapsDataset): goes through a DataLoader."""
+
+    def __init__(self, data):
+        self.data = data
+
+    def __len__(self):
+        return len(self.data)
+
+    def __getitem__(self, index):
+        return self.data[index]
+
+
+def test_any_dataset_of_dicts_trains_like_the_in_memory_one(tmp_path, tiny_splits, tiny_model, tiny_config):
+    config = tiny_config(epochs=2)
+    direct = train(tiny_splits.train, tiny_splits.val, tiny_model, config, tmp_path / "a")
+    loaded = train(
+        _ItemsOnly(tiny_splits.train), _ItemsOnly(tiny_splits.val), tiny_model, config, tmp_path / "b"
+    )
+    assert loaded.final_val_loss == pytest.approx(direct.final_val_loss, rel=1e-6)

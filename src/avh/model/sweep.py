@@ -41,13 +41,13 @@ def sweep(
     """Train each (fc, latent) into ``out/fc{fc}-latent{latent}`` (an existing run is resumed, a finished one
     kept) and write ``out/table.md`` and ``out/table.csv``. fps: batch 1, fp32, on the training device."""
     out = Path(out)
+    device = resolve_device(config.device)
     rows = []
     for fc, latent in configs:
         run = out / f"fc{fc}-latent{latent}"
         result = train_folder(
             dataset, run, dataclasses.replace(model_config, fc=fc, latent=latent), config, resume=True
         )
-        device = resolve_device(config.device)
         model = load_model(run / "best.pt", device)
         rows.append(
             {
