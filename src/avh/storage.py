@@ -92,8 +92,8 @@ def read_exr(path: str | os.PathLike) -> np.ndarray:
         raise AvhError(f"{path}: cannot read EXR ({exc})") from None
 
 
-def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
-    """Write an (H, W) or (H, W, 3) uint8 image (RGB order) as PNG."""
+def write_png(path: str | os.PathLike, array: np.ndarray, compression: int = 3) -> None:
+    """Write an (H, W) or (H, W, 3) uint8 image (RGB order) as PNG (zlib ``compression`` 0–9)."""
     import cv2
 
     array = np.asarray(array)
@@ -101,7 +101,7 @@ def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
         raise ValueError(f"PNG images are uint8, got {array.dtype}")
     bgr = array[:, :, ::-1] if array.ndim == 3 else array
     with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), np.ascontiguousarray(bgr)):
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(bgr), [cv2.IMWRITE_PNG_COMPRESSION, compression]):
             raise OSError(f"{path}: cannot write PNG")
 
 

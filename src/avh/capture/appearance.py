@@ -1,0 +1,61 @@
+"""The performer's procedural texture: check shirt, denim, skin, hair and shoes as a solid texture of
+the rest-pose surface point, so that it is continuous across UV seams and defined for any material point.
+Colours are sRGB in [0, 1]; the pose-dependent part (wrinkle shading) multiplies them per frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from avh.capture.clothing import garment_masks
+
+SKIN = (0.80, 0.60, 0.49)
+SHIRT = (0.60, 0.13, 0.12)
+SHIRT_LINES = (0.10, 0.12, 0.26)
+SHIRT_THIN = (0.85, 0.78, 0.45)
+DENIM = (0.17, 0.27, 0.47)
+HAIR = (0.20, 0.12, 0.07)
+SHOE = (0.90, 0.90, 0.87)
+SOLE = (0.16, 0.16, 0.16)
+
+
+def _band(t: np.ndarray, period: float, width: float, offset: float = 0.0) -> np.ndarray:
+    """1 inside lines of ``width`` repeating every ``period`` along t, else 0."""
+    return (np.mod(t - offset, period) < width).astype(np.float32)
+
+
+def _shirt(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    around = np.arctan2(y + 0.03, x) * 0.14  # arc length around the body: vertical lines follow the torso
+    checks = np.maximum(_band(z, 0.045, 0.007), _band(around, 0.045, 0.007))
+    thin = np.maximum(_band(z, 0.045, 0.002, 0.022), _band(around, 0.045, 0.002, 0.022))
+    colour = np.where(checks[:, None] > 0, SHIRT_LINES, np.where(thin[:, None] > 0, SHIRT_THIN, SHIRT))
+    return colour * (1.0 - 0.25 * checks * thin)[:, None]  # darker where lines cross
+
+
+def _denim(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    twill = 0.88 + 0.12 * np.sin(2 * np.pi * (z + 0.07 * np.arctan2(y, x) + 0.3 * x) / 0.004)
+    fade = 1.0 + 0.25 * np.exp(-(((z - 0.5) / 0.12) ** 2)) * (y < -0.03)  # worn knees
+    return np.asarray(DENIM)[None, :] * (twill * fade)[:, None]
+
+
+def _hair(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    strands = 0.8 + 0.2 * np.sin(2 * np.pi * (x * 0.9 + y * 0.4) / 0.005 + 3.0 * np.sin(z / 0.02))
+    return np.asarray(HAIR)[None, :] * strands[:, None]
+
+
+def _shoes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    return np.where((z < 0.025)[:, None], SOLE, SHOE)
+
+
+def _skin(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    blush = 0.06 * np.exp(-(((np.abs(x) - 0.04) / 0.02) ** 2 + ((z - 1.62) / 0.02) ** 2))
+    return np.asarray(SKIN)[None, :] + np.stack([blush, -0.5 * blush, -0.5 * blush], 1)
+
+
+def base_color(rest: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """(N, 3) float32 colours of the material points with rest positions (N, 3) and garment levels (N, 4)."""
+    masks = garment_masks(levels)
+    out = np.empty((len(rest), 3), dtype=np.float32)
+    for g, pattern in enumerate((_hair, _shoes, _shirt, _denim, _skin)):
+        x, y, z = rest[masks[:, g]].T
+        out[masks[:, g]] = pattern(x, y, z)
+    return np.clip(out, 0.0, 1.0)

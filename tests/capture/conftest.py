@@ -1,0 +1,21 @@
+"""A tiny synthetic capture shared by the capture tests (6 frames, 2 segments, 2 broken frames)."""
+
+import pytest
+
+from avh.capture.synthetic import SynthConfig, synthesize_capture
+
+TINY = dict(frames=6, seed=3, gt_res=64, atlas_res=512, triangles=20_000, segment_length=3, subdivision=1,
+            broken_every=3)  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def tiny_settings():
+    """The tiny capture's settings, for tests that make it again."""
+    return dict(TINY)
+
+
+@pytest.fixture(scope="session")
+def tiny_capture(tmp_path_factory, anny_body):
+    out = tmp_path_factory.mktemp("capture") / "tiny"
+    timings = synthesize_capture(SynthConfig(out=out, parallel=False, **TINY), body=anny_body)
+    return out, timings
