@@ -86,15 +86,15 @@ def read_exr(path: str | os.PathLike) -> np.ndarray:
     raise AvhError(f"{path}: EXR has channels {', '.join(channels)}, expected RGB or Y")
 
 
-def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
-    """Write a uint8 HxW (gray) or HxWx3 (RGB) image as PNG, atomically."""
+def write_png(path: str | os.PathLike, array: np.ndarray, compression: int = 3) -> None:
+    """Write a uint8 HxW (gray) or HxWx3 (RGB) image as PNG (zlib ``compression`` 0–9), atomically."""
     import cv2
 
     if array.dtype != np.uint8 or not (array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
         raise ValueError(f"{path}: PNG images are uint8 HxW or HxWx3, got {array.dtype} {array.shape}")
     image = array if array.ndim == 2 else cv2.cvtColor(array, cv2.COLOR_RGB2BGR)
     with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), image):
+        if not cv2.imwrite(str(tmp), image, [cv2.IMWRITE_PNG_COMPRESSION, compression]):
             raise OSError(f"{path}: could not write PNG")
 
 
