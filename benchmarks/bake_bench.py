@@ -191,6 +191,8 @@ def main() -> None:
             "registration": st["registration"],
         }
     results["peak_rss_mb_bake"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps(results, indent=2), flush=True)
+    results = {}
 
     # Registration beside trimesh's nricp_sumner, same pair, same measure.
     from avh.geometry.mesh import weld
@@ -207,8 +209,9 @@ def main() -> None:
         "ours_mean_mm": mean_distance(engine, reg.vertices) * 1000,
         "ours_iterations": cfg.registration.iterations,
     }
+    print(json.dumps(results, indent=2), flush=True)
     if not args.no_nricp:
-        import trimesh
+        import trimesh  # its nricp needs rtree (not an avh dependency: pip install rtree)
 
         src = trimesh.Trimesh(body.vertices, body.faces, process=False)
         tgt = trimesh.Trimesh(sv, sf, process=False)

@@ -5,11 +5,19 @@ import numpy as np
 import pytest
 
 from avh.bake.correspond import BOTH_POS, CASES
-from avh.bake.frame import BakeConfig, BakeError, atlas_lookup, bake_frame, prepare_layout, write_frame
+from avh.bake.frame import (
+    BakeConfig,
+    BakeError,
+    atlas_coverage,
+    atlas_lookup,
+    bake_frame,
+    prepare_layout,
+    write_frame,
+)
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
 from avh.geometry.primitives import uv_sphere
-from avh.geometry.uv import rasterize_uv
+from avh.geometry.uv import rasterize_uv, uv_coverage
 from avh.storage import read_exr, read_png
 
 BODY_RADIUS = 0.95
@@ -84,6 +92,17 @@ def test_atlas_lookup_near_chart_borders_ignores_the_background():
     full = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
     got = atlas_lookup(grad, full, np.array([[0, 1, 2], [0, 2, 3]]), np.array([[5.0 / 16, 0.5]]))
     assert got[0, 0] == 45  # between texel 4 (40) and 5 (50)
+
+
+def test_atlas_coverage_is_remembered_per_atlas():
+    sphere = uv_sphere(8, 16)
+    a = atlas_coverage(sphere.uv, sphere.uv_faces, 32, 32)
+    assert atlas_coverage(sphere.uv, sphere.uv_faces, 32, 32) is a
+    b = atlas_coverage(sphere.uv * 0.5, sphere.uv_faces, 32, 32)
+    assert np.array_equal(b, uv_coverage(sphere.uv * 0.5, sphere.uv_faces, 32, 32)) and not np.array_equal(
+        a, b
+    )
+    assert atlas_coverage(sphere.uv, sphere.uv_faces, 16, 32).shape == (16, 32)
 
 
 def test_write_frame_round_trip(tmp_path, scan_sphere, body, layout):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from avh.bake.correspond import interpolate
 from avh.geometry.engine import RayEngine, hemisphere_visibility
 from avh.geometry.mesh import face_normals
 
@@ -60,8 +61,7 @@ def vertex_visibility(
 
 def at_points(vertex_values: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
     """Barycentric interpolation of per-vertex values at surface points; 0 where ``face`` is −1."""
-    vals = np.einsum("nk,nk->n", bary, vertex_values[faces[np.maximum(face, 0)]])
-    return np.where(face >= 0, vals, 0.0).astype(np.float32)
+    return interpolate(vertex_values[:, None], faces, face, bary)[:, 0].astype(np.float32)
 
 
 def distance_score(distance: np.ndarray, clip: float) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Texel correspondences: from each query point r on M^R, one ray along +n and one along −n to the scan.
 
-Each hit is a *positive* normal match when the scan normal m there lies in the same hemisphere as n
-(n · m > 0), else a *negative* one. If all hits share a polarity, the nearest wins; with one of each,
+Each hit is a *positive* normal match when the scan's normal there (its triangle's) lies in the same
+hemisphere as n, else a *negative* one. If all hits share a polarity, the nearest wins; with one of each,
 the positive wins unless it is more than twice as far as the negative (the paper's rule).
 """
 
@@ -33,7 +33,8 @@ class Matches:
     distance: np.ndarray
     """(N,) float32 |x − r| (inf for none)."""
     normal: np.ndarray
-    """(N, 3) float32 unit scan normal m at the hit (interpolated vertex normals)."""
+    """(N, 3) float32 unit scan normal m at the hit (interpolated vertex normals; the triangle's normal
+    where they cancel); 0 for none."""
     case: np.ndarray
     """(N,) int8 index into :data:`CASES`."""
 
@@ -47,16 +48,14 @@ class Matches:
         return {name: int(c[k]) for k, name in enumerate(CASES)}
 
 
-def scan_normals_at(
-    faces: np.ndarray, vertex_normals: np.ndarray, face: np.ndarray, bary: np.ndarray, fallback: np.ndarray
-) -> np.ndarray:
-    """Unit normal at surface points (face, barycentrics) from per-vertex normals; ``fallback`` (e.g.
-    the face normal) where the interpolation vanishes. Rows with face −1 are left at the fallback."""
-    f = np.maximum(face, 0)
-    m = normalize(np.einsum("nk,nkd->nd", bary, vertex_normals[faces[f]]))
-    bad = (np.abs(m).sum(axis=1) == 0) | (face < 0)
-    m[bad] = normalize(fallback[bad])
-    return m
+def interpolate(values: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """Per-vertex ``values`` (V, k) at surface points (face, barycentrics); rows with face −1 get 0."""
+    corners = faces[np.maximum(face, 0)]
+    out = bary[:, 0:1] * values[corners[:, 0]]
+    out += bary[:, 1:2] * values[corners[:, 1]]
+    out += bary[:, 2:3] * values[corners[:, 2]]
+    out[face < 0] = 0
+    return out
 
 
 def correspond(
@@ -79,8 +78,7 @@ def correspond(
     hits = scan.cast(origins, directions)
     hit = hits.hit
     dist = np.where(hit, np.maximum(hits.t - epsilon, 0.0), np.inf).astype(np.float32)
-    m = scan_normals_at(scan_faces, scan_vertex_normals, hits.face, hits.bary, hits.normal)
-    positive = np.einsum("nd,nd->n", m, np.concatenate([n, n])) > 0
+    positive = np.einsum("nd,nd->n", hits.normal, np.concatenate([n, n])) > 0
 
     d_up, d_down = dist[:N], dist[N:]
     h_up, h_down = hit[:N], hit[N:]
@@ -102,18 +100,16 @@ def correspond(
     case[mixed & ~take_pos] = BOTH_NEG
 
     pick = np.where(choose_up, np.arange(N), np.arange(N) + N)
-    chosen_dist = dist[pick]
+    matched = case != NONE
+    chosen_dist = np.where(matched, dist[pick], np.inf).astype(np.float32)
+    face = np.where(matched, hits.face[pick], -1)
+    bary = hits.bary[pick]
     point = (
         r
-        + np.where(choose_up, 1.0, -1.0)[:, None].astype(np.float32)
+        + (np.where(choose_up, 1.0, -1.0) * np.where(matched, chosen_dist, 0.0))[:, None].astype(np.float32)
         * n
-        * np.where(np.isfinite(chosen_dist), chosen_dist, 0.0)[:, None]
     )
-    return Matches(
-        point=point.astype(np.float32),
-        face=np.where(case != NONE, hits.face[pick], -1),
-        bary=hits.bary[pick],
-        distance=np.where(case != NONE, chosen_dist, np.inf).astype(np.float32),
-        normal=m[pick],
-        case=case,
-    )
+    m = normalize(interpolate(scan_vertex_normals, scan_faces, face, bary))
+    flat = matched & ~m.any(axis=1)
+    m[flat] = normalize(hits.normal[pick[flat]])
+    return Matches(point=point, face=face, bary=bary, distance=chosen_dist, normal=m, case=case)

@@ -9,6 +9,7 @@ frame, so d is in that frame too.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from avh.bake.confidence import at_points, distance_score, normal_match_score, vertex_visibility
-from avh.bake.correspond import correspond
+from avh.bake.correspond import correspond, interpolate
 from avh.bake.inpaint import Inpainter
 from avh.bake.register import RegisterConfig, register
 from avh.errors import AvhError
@@ -140,6 +141,23 @@ def check_mesh(mesh: Mesh, name: str, max_degenerate_fraction: float, textured: 
             raise BakeError(f"{name} has NaN or infinite UVs")
 
 
+_coverage_cache: dict[bytes, np.ndarray] = {}
+
+
+def atlas_coverage(uv: np.ndarray, uv_faces: np.ndarray, height: int, width: int) -> np.ndarray:
+    """:func:`~avh.geometry.uv.uv_coverage` of a scan's atlas, remembered for the last atlas seen: a
+    scan's topology and atlas change only every ~25 frames, so consecutive frames share it."""
+    digest = hashlib.blake2b(digest_size=16)
+    for part in (np.ascontiguousarray(uv), np.ascontiguousarray(uv_faces), np.array([height, width])):
+        digest.update(part.dtype.str.encode())
+        digest.update(part.tobytes())
+    key = digest.digest()
+    if key not in _coverage_cache:
+        _coverage_cache.clear()
+        _coverage_cache[key] = uv_coverage(uv, uv_faces, height, width)
+    return _coverage_cache[key]
+
+
 def atlas_lookup(
     texture: np.ndarray, uv: np.ndarray, uv_faces: np.ndarray, query_uv: np.ndarray
 ) -> np.ndarray:
@@ -149,7 +167,7 @@ def atlas_lookup(
     the others are dropped and the rest renormalised, so lookups near chart borders do not blend in the
     background (the same as dilating the atlas by nearest-texel fill, for the texels a lookup reads)."""
     h, w = texture.shape[:2]
-    covered = uv_coverage(uv, uv_faces, h, w).ravel()
+    covered = atlas_coverage(uv, uv_faces, h, w).ravel()
     flat = texture.reshape(-1, 3)
     px = query_uv[:, 0] * w - 0.5
     py = (1.0 - query_uv[:, 1]) * h - 0.5
@@ -240,7 +258,7 @@ def bake_frame(
         raise BakeError("no texel found a match on the scan")
     lap("correspond")
 
-    hit_uv = np.einsum("nk,nkd->nd", matches.bary[ok], scan.uv[scan.uv_faces[matches.face[ok]]])
+    hit_uv = interpolate(np.asarray(scan.uv, np.float32), scan.uv_faces, matches.face[ok], matches.bary[ok])
     colors = np.zeros((len(r), 3), np.uint8)
     colors[ok] = atlas_lookup(np.asarray(scan.texture), scan.uv, scan.uv_faces, hit_uv)
     displacement = np.where(ok[:, None], matches.point - s, 0.0).astype(np.float32)

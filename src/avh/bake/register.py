@@ -26,6 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
+from avh.bake.correspond import interpolate
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import normalize, uniform_laplacian, vertex_normals
 
@@ -46,8 +47,9 @@ class RegisterConfig:
     """Correspondences whose scan normal makes a cosine below this with the vertex normal are ignored."""
     cg_iterations: int = 10
     """Conjugate-gradient steps per outer iteration."""
-    tolerance: float = 1e-5
-    """Stop early once no vertex moved more than this (metres) in an iteration."""
+    tolerance: float = 3e-5
+    """Stop early once the vertices moved less than this (metres) on average in an iteration (a few
+    vertices keep flipping between a correspondence and none; the mean settles)."""
 
 
 @dataclass
@@ -104,7 +106,7 @@ class _Correspondences:
     def __call__(self, x: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Closest points c, scan normals m, weights w and distances of the vertices ``x``."""
         hits = self.scan.closest(x)
-        m = normalize(np.einsum("nk,nkd->nd", hits.bary, self.normals[self.faces[hits.face]]))
+        m = normalize(interpolate(self.normals, self.faces, hits.face, hits.bary))
         ok = (hits.t <= self.cfg.max_distance) & (np.einsum("nd,nd->n", m, n) >= self.cfg.min_normal_dot)
         return hits.point, m, ok.astype(np.float32), hits.t
 
@@ -149,7 +151,7 @@ def _register(
             return diag * v + cfg.laplacian_weight * (smooth @ v)
 
         t_new = _conjugate_gradient(apply, b, t, cfg.cg_iterations)
-        step = float((t_new - t).abs().max())
+        step = float((t_new - t).abs().mean())
         t = t_new
         x = (pt + t[:, None] * nt).numpy()
         c, m, w, dist = find(x, n)

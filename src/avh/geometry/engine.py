@@ -124,7 +124,7 @@ def hemisphere_visibility(
     n_rays: int = 64,
     cosine: bool = False,
     offset: float = 1e-4,
-    chunk: int = 32768,
+    chunk: int = 8192,
 ) -> np.ndarray:
     """(N,) float32 share of ``n_rays`` hemisphere rays around each normal that escape the surface.
 

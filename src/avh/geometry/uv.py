@@ -126,7 +126,8 @@ def uv_coverage(uv: np.ndarray, uv_faces: np.ndarray, height: int, width: int) -
     fill = np.zeros((height, width), np.uint8)
     cv2.fillPoly(fill, list(fixed), 1, lineType=cv2.LINE_8, shift=4)
     edges = np.sort(np.concatenate([uv_faces[:, [0, 1]], uv_faces[:, [1, 2]], uv_faces[:, [2, 0]]]), axis=1)
-    _, first, count = np.unique(edges, axis=0, return_index=True, return_counts=True)
+    key = edges[:, 0].astype(np.int64) * len(uv) + edges[:, 1]
+    _, first, count = np.unique(key, return_index=True, return_counts=True)
     border_edges = first[count == 1]
     face, k = border_edges % len(uv_faces), border_edges // len(uv_faces)
     ends = np.stack([fixed[face, k], fixed[face, (k + 1) % 3]], axis=1)
@@ -136,8 +137,9 @@ def uv_coverage(uv: np.ndarray, uv_faces: np.ndarray, height: int, width: int) -
     candidates = np.flatnonzero(near.ravel())
     flat = np.zeros((len(uv), 3), np.float32)
     flat[:, :2] = uv
-    centres = texel_centres(height, width).reshape(-1, 2)[candidates]
-    origins = np.concatenate([centres, np.ones((len(centres), 1), np.float32)], axis=1)
+    origins = np.ones((len(candidates), 3), np.float32)
+    origins[:, 0] = (candidates % width + 0.5) / width
+    origins[:, 1] = 1.0 - (candidates // width + 0.5) / height
     directions = np.broadcast_to(np.array([0.0, 0.0, -1.0], np.float32), origins.shape)
     covered[candidates] = RayEngine(flat, uv_faces).cast(origins, directions).hit
     return covered.reshape(height, width)
