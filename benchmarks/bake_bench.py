@@ -148,6 +148,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--pair", choices=["anny", "figure"], default="anny")
     ap.add_argument("--resolution", type=int, default=1024)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per setting; the median is reported")
     ap.add_argument("--no-nricp", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(2)
@@ -166,15 +167,21 @@ def main() -> None:
     results["layout_once_per_body_s"] = round(time.perf_counter() - t, 3)
     results["layout_coverage"] = float(layout.texels.valid.mean())
 
-    bake_frame(body, scan, layout, cfg)  # warm up
+    t = time.perf_counter()
+    bake_frame(body, scan, layout, cfg)  # the first frame of an atlas also computes its coverage
+    results["bake_first_frame_of_atlas_s"] = round(time.perf_counter() - t, 3)
     for name, c in [
         ("bake", cfg),
         ("bake_no_registration", BakeConfig(resolution=args.resolution, register=False)),
         ("bake_cosine", BakeConfig(resolution=args.resolution, cosine_visibility=True)),
     ]:
-        t = time.perf_counter()
-        maps = bake_frame(body, scan, layout, c)
-        elapsed = time.perf_counter() - t
+        runs = []
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            maps = bake_frame(body, scan, layout, c)
+            runs.append((time.perf_counter() - t, maps))
+        runs.sort(key=lambda run: run[0])
+        elapsed, maps = runs[len(runs) // 2]  # the median run
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
             write_frame(maps, tmp, c)
@@ -182,6 +189,7 @@ def main() -> None:
         st = maps.stats
         results[name] = {
             "bake_s": round(elapsed, 3),
+            "bake_s_all": [round(run[0], 3) for run in runs],
             "write_s": round(write_s, 3),
             "steps_s": st["seconds"],
             "mean_confidence": round(st["mean_confidence"], 4),
@@ -207,7 +215,7 @@ def main() -> None:
         "before_mean_mm": mean_distance(engine, body.vertices) * 1000,
         "ours_s": round(ours_s, 3),
         "ours_mean_mm": mean_distance(engine, reg.vertices) * 1000,
-        "ours_iterations": cfg.registration.iterations,
+        "ours_iterations": reg.iterations,
     }
     print(json.dumps(results, indent=2), flush=True)
     if not args.no_nricp:
