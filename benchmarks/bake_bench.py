@@ -118,6 +118,48 @@ def make_anny_pair() -> tuple[Mesh, Mesh, np.ndarray]:
     return body, scan, model.valid_faces
 
 
+def true_points(layout, valid_faces: np.ndarray, scan: Mesh) -> np.ndarray:  # noqa: ANN001
+    """Exact scan point of each valid texel of the anny pair: the texel's body point lies on the
+    subdivided surface in one of four sub-triangles; the scan moved that sub-triangle's corners."""
+    parent = np.cumsum(valid_faces) - 1
+    face = layout.texels.texel_faces
+    b = layout.texels.bary.reshape(-1, 3)[layout.texels.texels].astype(np.float64)
+    n_valid = int(valid_faces.sum())
+    block = np.full(len(face), 3)
+    beta = np.stack([1 - 2 * b[:, 2], 1 - 2 * b[:, 0], 1 - 2 * b[:, 1]], 1)  # middle (ab, bc, ca)
+    for k in range(3):  # corner sub-triangles (a, ab, ca), (ab, b, bc), (ca, bc, c)
+        corner = b[:, k] >= 0.5
+        block[corner] = k
+        beta[corner] = 2 * b[corner]
+        beta[corner, k] -= 1
+    sub = scan.faces[block * n_valid + parent[face]]
+    return np.einsum("nk,nkd->nd", beta, scan.vertices[sub].astype(np.float64))
+
+
+def quality(maps, layout, body: Mesh, truth: np.ndarray) -> dict[str, float]:  # noqa: ANN001
+    """The issue's metrics: texture PSNR (κ ≥ 0.5 and all valid), surface error |s + d − true| (mm,
+    κ ≥ 0.5: mean, p95), coverage (share of valid texels with κ ≥ 0.5)."""
+    tm = layout.texels
+    s = tm.sample(body.vertices).astype(np.float64)
+    d = maps.displacement.reshape(-1, 3)[tm.texels]
+    kappa = maps.confidence.reshape(-1)[tm.texels]
+    good = kappa >= 0.5
+    err = np.linalg.norm(s + d - truth, axis=1) * 1000
+    color = maps.texture.reshape(-1, 3)[tm.texels] / 255.0
+    sq = ((color - np.rint(_paint(truth) * 255) / 255) ** 2).mean(axis=1)
+
+    def psnr(mask: np.ndarray) -> float:
+        return float(10 * np.log10(1.0 / sq[mask].mean()))
+
+    return {
+        "coverage_0.5": float(good.mean()),
+        "psnr_db_kappa_0.5": psnr(good),
+        "psnr_db_all_valid": psnr(np.ones_like(good)),
+        "surface_error_mm_mean": float(err[good].mean()),
+        "surface_error_mm_p95": float(np.percentile(err[good], 95)),
+    }
+
+
 def make_figure_pair() -> tuple[Mesh, Mesh, None]:
     """(body M^S, textured scan, None: all faces valid)."""
     body = _figure(1.13, 0.0, False, 0.0)
@@ -166,6 +208,7 @@ def main() -> None:
     layout = prepare_layout(body, cfg, valid_faces)
     results["layout_once_per_body_s"] = round(time.perf_counter() - t, 3)
     results["layout_coverage"] = float(layout.texels.valid.mean())
+    truth = true_points(layout, valid_faces, scan) if args.pair == "anny" else None
 
     t = time.perf_counter()
     bake_frame(body, scan, layout, cfg)  # the first frame of an atlas also computes its coverage
@@ -187,6 +230,8 @@ def main() -> None:
             write_frame(maps, tmp, c)
             write_s = time.perf_counter() - t
         st = maps.stats
+        if args.pair == "anny":
+            results.setdefault("quality", {})[name] = quality(maps, layout, body, truth)
         results[name] = {
             "bake_s": round(elapsed, 3),
             "bake_s_all": [round(run[0], 3) for run in runs],
