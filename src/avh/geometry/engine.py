@@ -57,7 +57,6 @@ class RayEngine:
     """Ray casting and closest-point queries against one triangle mesh."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
-        self.n_faces = len(faces)
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
             _f32(vertices), o3d.core.Tensor.from_numpy(np.ascontiguousarray(faces, np.uint32))
