@@ -177,3 +177,18 @@ def test_a_few_degenerate_faces_are_tolerated(scan_sphere, body, layout):
     scan.faces[:10, 2] = scan.faces[:10, 1]
     maps = bake_frame(body, scan, layout, BakeConfig(resolution=64, register=False))
     assert maps.stats["matched"] > 0.99
+
+
+def test_a_scan_split_at_its_seams_bakes_like_the_welded_one(scan_sphere, body, layout):
+    # Real scans come with vertices split wherever the atlas cuts; normals and visibility must not see it.
+    split = dataclasses.replace(
+        scan_sphere,
+        vertices=scan_sphere.vertices[scan_sphere.faces].reshape(-1, 3),
+        faces=np.arange(3 * len(scan_sphere.faces)).reshape(-1, 3),
+    )
+    cfg = BakeConfig(resolution=64)
+    a = bake_frame(body, scan_sphere, layout, cfg)
+    b = bake_frame(body, split, layout, cfg)
+    assert np.allclose(a.displacement, b.displacement, atol=1e-6)
+    assert np.allclose(a.confidence, b.confidence, atol=1e-5)
+    assert np.array_equal(a.texture, b.texture)
