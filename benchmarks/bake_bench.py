@@ -240,6 +240,7 @@ def main() -> None:
             "steps_s": st["seconds"],
             "mean_confidence": round(st["mean_confidence"], 4),
             "coverage_0.5": round(st["coverage_0.5"], 4),
+            "mean_terms_matched": st["mean_terms_matched"],
             "matched": round(st["matched"], 4),
             "cases": st["cases"],
             "registration": st["registration"],
