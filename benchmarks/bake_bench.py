@@ -26,7 +26,7 @@ import time
 import numpy as np
 import torch
 
-from avh.bake.frame import BakeConfig, bake_frame, prepare_layout, write_frame
+from avh.bake.frame import BakeConfig, BakeLayout, FrameMaps, bake_frame, prepare_layout, write_frame
 from avh.bake.register import register
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import Mesh, vertex_normals
@@ -119,7 +119,7 @@ def make_anny_pair() -> tuple[Mesh, Mesh, np.ndarray]:
     return body, scan, model.valid_faces
 
 
-def true_points(layout, valid_faces: np.ndarray, scan: Mesh) -> np.ndarray:  # noqa: ANN001
+def true_points(layout: BakeLayout, valid_faces: np.ndarray, scan: Mesh) -> np.ndarray:
     """Exact scan point of each valid texel of the anny pair: the texel's body point lies on the
     subdivided surface in one of four sub-triangles; the scan moved that sub-triangle's corners."""
     parent = np.cumsum(valid_faces) - 1
@@ -137,7 +137,7 @@ def true_points(layout, valid_faces: np.ndarray, scan: Mesh) -> np.ndarray:  # n
     return np.einsum("nk,nkd->nd", beta, scan.vertices[sub].astype(np.float64))
 
 
-def quality(maps, layout, body: Mesh, truth: np.ndarray) -> dict[str, float]:  # noqa: ANN001
+def quality(maps: FrameMaps, layout: BakeLayout, body: Mesh, truth: np.ndarray) -> dict[str, float]:
     """The issue's metrics: texture PSNR (κ ≥ 0.5 and all valid), surface error |s + d − true| (mm,
     κ ≥ 0.5: mean, p95), coverage (share of valid texels with κ ≥ 0.5)."""
     tm = layout.texels
@@ -193,6 +193,7 @@ def main() -> None:
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--repeat", type=int, default=3, help="runs per setting; the best is reported")
     ap.add_argument("--no-nricp", action="store_true")
+    ap.add_argument("--save-pair", help="also write the pair to this .npz (for blender_bench.py)")
     args = ap.parse_args()
     torch.set_num_threads(2)
     t = time.perf_counter()
@@ -202,6 +203,12 @@ def main() -> None:
         f"{len(scan.vertices)} vertices {len(scan.faces)} faces, texture {scan.texture.shape}; "
         f"built in {time.perf_counter() - t:.1f} s"
     )
+    if args.save_pair:
+        np.savez(
+            args.save_pair,
+            **dict(bv=body.vertices, bf=body.faces, buv=body.uv, buf=body.uv_faces),
+            **dict(sv=scan.vertices, sf=scan.faces, suv=scan.uv, suf=scan.uv_faces, tex=scan.texture),
+        )
     results: dict[str, object] = {}
 
     cfg = BakeConfig(resolution=args.resolution)
@@ -238,6 +245,9 @@ def main() -> None:
             "bake_s_all": [round(run[0], 3) for run in runs],
             "write_s": round(write_s, 3),
             "steps_s": st["seconds"],
+            "transfer_s": round(
+                sum(st["seconds"][k] for k in ("queries", "correspond", "color_displacement")), 3
+            ),
             "mean_confidence": round(st["mean_confidence"], 4),
             "coverage_0.5": round(st["coverage_0.5"], 4),
             "mean_terms_matched": st["mean_terms_matched"],
