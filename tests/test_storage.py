@@ -42,3 +42,12 @@ def test_bad_files_name_the_file(tmp_path):
     (tmp_path / "bad.exr").write_bytes(b"not an exr")
     with pytest.raises(AvhError, match="bad.exr"):
         read_exr(tmp_path / "bad.exr")
+
+
+def test_missing_exr_and_wrong_shapes(tmp_path):
+    with pytest.raises(AvhError, match="missing.exr"):
+        read_exr(tmp_path / "missing.exr")
+    with pytest.raises(ValueError):
+        write_exr(tmp_path / "x.exr", np.zeros((2, 2, 2), np.float32))
+    with pytest.raises(ValueError):
+        write_png(tmp_path / "x.png", np.zeros((2, 2), np.float32))
