@@ -1,6 +1,6 @@
 import numpy as np
 
-from avh.geometry.mesh import uniform_laplacian, vertex_normals, weld
+from avh.geometry.mesh import interpolate, uniform_laplacian, vertex_normals, weld
 from avh.geometry.primitives import sphere_direction, uv_sphere
 from avh.geometry.uv import rasterize_uv, texel_centres, texel_map, uv_coverage
 
@@ -86,3 +86,10 @@ def test_texel_map_leaves_out_excluded_faces():
     full = texel_map(uv, f, f, 4, 32)
     assert set(np.unique(tm.face)) == {-1, 1}
     assert tm.valid.sum() == (full.face == 1).sum() and tm.matrix.shape[0] == tm.valid.sum()
+
+
+def test_interpolate_at_surface_points():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    f = np.array([[0, 1, 2]])
+    out = interpolate(v, f, np.array([0, -1]), np.array([[0.2, 0.3, 0.5], [1.0, 0.0, 0.0]], np.float32))
+    assert np.allclose(out, [[0.3, 0.5, 0.0], [0.0, 0.0, 0.0]])

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from avh.bake.correspond import interpolate
 from avh.geometry.engine import RayEngine, hemisphere_visibility
-from avh.geometry.mesh import face_normals
+from avh.geometry.mesh import face_normals, interpolate
 
 
 def face_visibility(

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avh.geometry.engine import RayEngine
-from avh.geometry.mesh import normalize
+from avh.geometry.mesh import interpolate, normalize
 
 CASES = ("none", "pos_only", "neg_only", "both_pos", "both_neg")
 """Case codes: no hit; only positive hits (nearest taken); only negative hits (nearest taken); one of
@@ -46,16 +46,6 @@ class Matches:
         """Number of queries per case name."""
         c = np.bincount(self.case, minlength=len(CASES))
         return {name: int(c[k]) for k, name in enumerate(CASES)}
-
-
-def interpolate(values: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
-    """Per-vertex ``values`` (V, k) at surface points (face, barycentrics); rows with face −1 get 0."""
-    corners = faces[np.maximum(face, 0)]
-    out = bary[:, 0:1] * values[corners[:, 0]]
-    out += bary[:, 1:2] * values[corners[:, 1]]
-    out += bary[:, 2:3] * values[corners[:, 2]]
-    out[face < 0] = 0
-    return out
 
 
 def correspond(

@@ -19,12 +19,20 @@ import numpy as np
 import scipy.sparse as sp
 
 from avh.bake.confidence import at_points, distance_score, normal_match_score, vertex_visibility
-from avh.bake.correspond import correspond, interpolate
+from avh.bake.correspond import correspond
 from avh.bake.inpaint import Inpainter
 from avh.bake.register import RegisterConfig, register
 from avh.errors import AvhError
 from avh.geometry.engine import RayEngine
-from avh.geometry.mesh import Mesh, diagonal, normalize, uniform_laplacian, vertex_normals, weld
+from avh.geometry.mesh import (
+    Mesh,
+    diagonal,
+    interpolate,
+    normalize,
+    uniform_laplacian,
+    vertex_normals,
+    weld,
+)
 from avh.geometry.uv import TexelMap, texel_map, uv_coverage
 from avh.storage import read_json, write_exr, write_json, write_png
 

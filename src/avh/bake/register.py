@@ -26,9 +26,8 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from avh.bake.correspond import interpolate
 from avh.geometry.engine import RayEngine
-from avh.geometry.mesh import normalize, uniform_laplacian, vertex_normals
+from avh.geometry.mesh import interpolate, normalize, uniform_laplacian, vertex_normals
 
 
 @dataclass

@@ -86,3 +86,13 @@ def uniform_laplacian(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
 def diagonal(vertices: np.ndarray) -> float:
     """Length of the diagonal of the axis-aligned bounding box."""
     return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0.0
+
+
+def interpolate(values: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """Per-vertex ``values`` (V, k) at surface points (face, barycentrics); rows with face −1 get 0."""
+    corners = faces[np.maximum(face, 0)]
+    out = bary[:, 0:1] * values[corners[:, 0]]
+    out += bary[:, 1:2] * values[corners[:, 1]]
+    out += bary[:, 2:3] * values[corners[:, 2]]
+    out[face < 0] = 0
+    return out
