@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import tempfile
 import time
@@ -25,7 +26,7 @@ import time
 import numpy as np
 import torch
 
-from avh.bake.frame import BakeConfig, bake_frame, prepare_layout, write_frame
+from avh.bake.frame import BakeConfig, BakeLayout, FrameMaps, bake_frame, prepare_layout, write_frame
 from avh.bake.register import register
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import Mesh, vertex_normals
@@ -118,6 +119,48 @@ def make_anny_pair() -> tuple[Mesh, Mesh, np.ndarray]:
     return body, scan, model.valid_faces
 
 
+def true_points(layout: BakeLayout, valid_faces: np.ndarray, scan: Mesh) -> np.ndarray:
+    """Exact scan point of each valid texel of the anny pair: the texel's body point lies on the
+    subdivided surface in one of four sub-triangles; the scan moved that sub-triangle's corners."""
+    parent = np.cumsum(valid_faces) - 1
+    face = layout.texels.texel_faces
+    b = layout.texels.bary.reshape(-1, 3)[layout.texels.texels].astype(np.float64)
+    n_valid = int(valid_faces.sum())
+    block = np.full(len(face), 3)
+    beta = np.stack([1 - 2 * b[:, 2], 1 - 2 * b[:, 0], 1 - 2 * b[:, 1]], 1)  # middle (ab, bc, ca)
+    for k in range(3):  # corner sub-triangles (a, ab, ca), (ab, b, bc), (ca, bc, c)
+        corner = b[:, k] >= 0.5
+        block[corner] = k
+        beta[corner] = 2 * b[corner]
+        beta[corner, k] -= 1
+    sub = scan.faces[block * n_valid + parent[face]]
+    return np.einsum("nk,nkd->nd", beta, scan.vertices[sub].astype(np.float64))
+
+
+def quality(maps: FrameMaps, layout: BakeLayout, body: Mesh, truth: np.ndarray) -> dict[str, float]:
+    """The issue's metrics: texture PSNR (κ ≥ 0.5 and all valid), surface error |s + d − true| (mm,
+    κ ≥ 0.5: mean, p95), coverage (share of valid texels with κ ≥ 0.5)."""
+    tm = layout.texels
+    s = tm.sample(body.vertices).astype(np.float64)
+    d = maps.displacement.reshape(-1, 3)[tm.texels]
+    kappa = maps.confidence.reshape(-1)[tm.texels]
+    good = kappa >= 0.5
+    err = np.linalg.norm(s + d - truth, axis=1) * 1000
+    color = maps.texture.reshape(-1, 3)[tm.texels] / 255.0
+    sq = ((color - np.rint(_paint(truth) * 255) / 255) ** 2).mean(axis=1)
+
+    def psnr(mask: np.ndarray) -> float:
+        return float(10 * np.log10(1.0 / sq[mask].mean()))
+
+    return {
+        "coverage_0.5": float(good.mean()),
+        "psnr_db_kappa_0.5": psnr(good),
+        "psnr_db_all_valid": psnr(np.ones_like(good)),
+        "surface_error_mm_mean": float(err[good].mean()),
+        "surface_error_mm_p95": float(np.percentile(err[good], 95)),
+    }
+
+
 def make_figure_pair() -> tuple[Mesh, Mesh, None]:
     """(body M^S, textured scan, None: all faces valid)."""
     body = _figure(1.13, 0.0, False, 0.0)
@@ -148,7 +191,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--pair", choices=["anny", "figure"], default="anny")
     ap.add_argument("--resolution", type=int, default=1024)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per setting; the best is reported")
     ap.add_argument("--no-nricp", action="store_true")
+    ap.add_argument("--save-pair", help="also write the pair to this .npz (for blender_bench.py)")
     args = ap.parse_args()
     torch.set_num_threads(2)
     t = time.perf_counter()
@@ -158,6 +203,12 @@ def main() -> None:
         f"{len(scan.vertices)} vertices {len(scan.faces)} faces, texture {scan.texture.shape}; "
         f"built in {time.perf_counter() - t:.1f} s"
     )
+    if args.save_pair:
+        np.savez(
+            args.save_pair,
+            **dict(bv=body.vertices, bf=body.faces, buv=body.uv, buf=body.uv_faces),
+            **dict(sv=scan.vertices, sf=scan.faces, suv=scan.uv, suf=scan.uv_faces, tex=scan.texture),
+        )
     results: dict[str, object] = {}
 
     cfg = BakeConfig(resolution=args.resolution)
@@ -165,32 +216,49 @@ def main() -> None:
     layout = prepare_layout(body, cfg, valid_faces)
     results["layout_once_per_body_s"] = round(time.perf_counter() - t, 3)
     results["layout_coverage"] = float(layout.texels.valid.mean())
+    truth = true_points(layout, valid_faces, scan) if args.pair == "anny" else None
 
-    bake_frame(body, scan, layout, cfg)  # warm up
+    t = time.perf_counter()
+    bake_frame(body, scan, layout, cfg)  # the first frame of an atlas also computes its coverage
+    results["bake_first_frame_of_atlas_s"] = round(time.perf_counter() - t, 3)
     for name, c in [
         ("bake", cfg),
         ("bake_no_registration", BakeConfig(resolution=args.resolution, register=False)),
         ("bake_cosine", BakeConfig(resolution=args.resolution, cosine_visibility=True)),
     ]:
-        t = time.perf_counter()
-        maps = bake_frame(body, scan, layout, c)
-        elapsed = time.perf_counter() - t
+        runs = []
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            maps = bake_frame(body, scan, layout, c)
+            runs.append((time.perf_counter() - t, maps))
+        runs.sort(key=lambda run: run[0])
+        elapsed, maps = runs[0]  # the best run: on a shared machine the others carry other jobs' load
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
             write_frame(maps, tmp, c)
             write_s = time.perf_counter() - t
         st = maps.stats
+        if args.pair == "anny":
+            results.setdefault("quality", {})[name] = quality(maps, layout, body, truth)
         results[name] = {
-            "bake_s": round(elapsed, 3),
+            "bake_s_best": round(elapsed, 3),
+            "bake_s_all": [round(run[0], 3) for run in runs],
             "write_s": round(write_s, 3),
             "steps_s": st["seconds"],
+            "transfer_s": round(
+                sum(st["seconds"][k] for k in ("queries", "correspond", "color_displacement")), 3
+            ),
             "mean_confidence": round(st["mean_confidence"], 4),
             "coverage_0.5": round(st["coverage_0.5"], 4),
+            "mean_terms_matched": st["mean_terms_matched"],
             "matched": round(st["matched"], 4),
             "cases": st["cases"],
             "registration": st["registration"],
         }
     results["peak_rss_mb_bake"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    results["load_average_1min"] = os.getloadavg()[0]
+    print(json.dumps(results, indent=2), flush=True)
+    results = {}
 
     # Registration beside trimesh's nricp_sumner, same pair, same measure.
     from avh.geometry.mesh import weld
@@ -205,10 +273,11 @@ def main() -> None:
         "before_mean_mm": mean_distance(engine, body.vertices) * 1000,
         "ours_s": round(ours_s, 3),
         "ours_mean_mm": mean_distance(engine, reg.vertices) * 1000,
-        "ours_iterations": cfg.registration.iterations,
+        "ours_iterations": reg.iterations,
     }
+    print(json.dumps(results, indent=2), flush=True)
     if not args.no_nricp:
-        import trimesh
+        import trimesh  # its nricp needs rtree (not an avh dependency: pip install rtree)
 
         src = trimesh.Trimesh(body.vertices, body.faces, process=False)
         tgt = trimesh.Trimesh(sv, sf, process=False)

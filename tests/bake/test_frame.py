@@ -5,11 +5,20 @@ import numpy as np
 import pytest
 
 from avh.bake.correspond import BOTH_POS, CASES
-from avh.bake.frame import BakeConfig, BakeError, atlas_lookup, bake_frame, prepare_layout, write_frame
+from avh.bake.frame import (
+    BakeConfig,
+    BakeError,
+    atlas_coverage,
+    atlas_lookup,
+    bake_frame,
+    bake_to_folder,
+    prepare_layout,
+    write_frame,
+)
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
 from avh.geometry.primitives import uv_sphere
-from avh.geometry.uv import rasterize_uv
+from avh.geometry.uv import rasterize_uv, uv_coverage
 from avh.storage import read_exr, read_png
 
 BODY_RADIUS = 0.95
@@ -86,6 +95,17 @@ def test_atlas_lookup_near_chart_borders_ignores_the_background():
     assert got[0, 0] == 45  # between texel 4 (40) and 5 (50)
 
 
+def test_atlas_coverage_is_remembered_per_atlas():
+    sphere = uv_sphere(8, 16)
+    a = atlas_coverage(sphere.uv, sphere.uv_faces, 32, 32)
+    assert atlas_coverage(sphere.uv, sphere.uv_faces, 32, 32) is a
+    b = atlas_coverage(sphere.uv * 0.5, sphere.uv_faces, 32, 32)
+    assert np.array_equal(b, uv_coverage(sphere.uv * 0.5, sphere.uv_faces, 32, 32)) and not np.array_equal(
+        a, b
+    )
+    assert atlas_coverage(sphere.uv, sphere.uv_faces, 16, 32).shape == (16, 32)
+
+
 def test_write_frame_round_trip(tmp_path, scan_sphere, body, layout):
     cfg = BakeConfig(resolution=64, register=False)
     maps = bake_frame(body, scan_sphere, layout, cfg)
@@ -158,3 +178,31 @@ def test_a_few_degenerate_faces_are_tolerated(scan_sphere, body, layout):
     scan.faces[:10, 2] = scan.faces[:10, 1]
     maps = bake_frame(body, scan, layout, BakeConfig(resolution=64, register=False))
     assert maps.stats["matched"] > 0.99
+
+
+def test_a_scan_split_at_its_seams_bakes_like_the_welded_one(scan_sphere, body, layout):
+    # Real scans come with vertices split wherever the atlas cuts; normals and visibility must not see it.
+    split = dataclasses.replace(
+        scan_sphere,
+        vertices=scan_sphere.vertices[scan_sphere.faces].reshape(-1, 3),
+        faces=np.arange(3 * len(scan_sphere.faces)).reshape(-1, 3),
+    )
+    cfg = BakeConfig(resolution=64)
+    a = bake_frame(body, scan_sphere, layout, cfg)
+    b = bake_frame(body, split, layout, cfg)
+    assert np.allclose(a.displacement, b.displacement, atol=1e-6)
+    assert np.allclose(a.confidence, b.confidence, atol=1e-5)
+    assert np.array_equal(a.texture, b.texture)
+
+
+def test_bake_to_folder_records_failures_and_skips_finished_frames(tmp_path, scan_sphere, body, layout):
+    cfg = BakeConfig(resolution=64, register=False)
+    good = bake_to_folder(body, scan_sphere, layout, tmp_path / "000000", cfg)
+    assert good["ok"] and (tmp_path / "000000" / "texture.png").exists()
+    broken = dataclasses.replace(scan_sphere, texture=None)
+    bad = bake_to_folder(body, broken, layout, tmp_path / "000001", cfg)
+    assert bad == {"ok": False, "reason": "scan has no texture or UVs", "config": dataclasses.asdict(cfg)}
+    assert sorted(p.name for p in (tmp_path / "000001").iterdir()) == ["stats.json"]
+    # A rerun finds both frames complete and bakes nothing (a broken scan would now fail differently).
+    assert bake_to_folder(body, broken, layout, tmp_path / "000000", cfg) == good
+    assert bake_to_folder(body, scan_sphere, layout, tmp_path / "000001", cfg) == bad

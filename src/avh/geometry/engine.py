@@ -57,7 +57,6 @@ class RayEngine:
     """Ray casting and closest-point queries against one triangle mesh."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
-        self.n_faces = len(faces)
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
             _f32(vertices), o3d.core.Tensor.from_numpy(np.ascontiguousarray(faces, np.uint32))
@@ -124,7 +123,7 @@ def hemisphere_visibility(
     n_rays: int = 64,
     cosine: bool = False,
     offset: float = 1e-4,
-    chunk: int = 32768,
+    chunk: int = 8192,
 ) -> np.ndarray:
     """(N,) float32 share of ``n_rays`` hemisphere rays around each normal that escape the surface.
 
