@@ -1,4 +1,4 @@
-"""Shared fixtures: one AnnyBody for the whole session (its first build on a machine takes a minute)."""
+"""Shared fixtures: one AnnyBody (its first build on a machine takes a minute) and a tiny capture."""
 
 import pytest
 
@@ -8,3 +8,23 @@ def anny_body():
     from avh.body.anny import AnnyBody
 
     return AnnyBody()
+
+
+TINY = dict(frames=6, seed=3, gt_res=64, atlas_res=512, triangles=20_000, segment_length=3, subdivision=1,
+            broken_every=3)  # fmt: skip
+"""A tiny synthetic capture: 6 frames, 2 topology segments, 2 broken frames."""
+
+
+@pytest.fixture(scope="session")
+def tiny_settings():
+    """The tiny capture's settings, for tests that make it again."""
+    return dict(TINY)
+
+
+@pytest.fixture(scope="session")
+def tiny_capture(tmp_path_factory, anny_body):
+    from avh.capture.synthetic import SynthConfig, synthesize_capture
+
+    out = tmp_path_factory.mktemp("capture") / "tiny"
+    timings = synthesize_capture(SynthConfig(out=out, parallel=False, **TINY), body=anny_body)
+    return out, timings

@@ -6,6 +6,7 @@ Thin by design: parse arguments, build the stage's config, call the stage. Error
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 from pathlib import Path
@@ -162,8 +163,82 @@ def capture_synth(
     typer.echo(f"wrote {out} in {timings['total']:.1f} s")
 
 
+def _frames_option(frames: str) -> str | list[int]:
+    if frames in ("all", "selected"):
+        return frames
+    try:
+        return [int(f) for f in frames.split(",") if f.strip()]
+    except ValueError:
+        raise AvhError(f"--frames must be 'all', 'selected' or a list like 0,5,9; got {frames!r}") from None
+
+
+@app.command("bake")
+def bake_cmd(
+    capture: Annotated[Path, typer.Argument(help="capture folder (see README: Capture folder layout)")],
+    out: Annotated[Path, typer.Option(help="bake folder; a rerun skips finished frames")],
+    res: Annotated[int | None, typer.Option(help="map resolution (default: preset's; paper 1024)")] = None,
+    frames: Annotated[str, typer.Option(help="'all', 'selected' (bake on demand) or 0,5,9")] = "all",
+    workers: Annotated[int, typer.Option(help="frames baked in parallel (processes)")] = 1,
+    preset: PresetOption = None,
+    train: Annotated[int | None, typer.Option(help="with --frames selected: training frames")] = None,
+    val: Annotated[int | None, typer.Option(help="with --frames selected: validation frames")] = None,
+    cosine_visibility: Annotated[bool, typer.Option(help="cosine-weighted visibility rays")] = False,
+    true_fits: Annotated[bool, typer.Option(help="synthetic captures: bake with the true fits")] = False,
+) -> None:
+    """Bake each frame's scan into the body's UV space: texture, displacement, confidence, visibility."""
+    from avh.bake.frame import BakeConfig
+    from avh.bake.stage import bake_capture
+    from avh.config import stage_config
+    from avh.dataset.select import SelectConfig
+
+    config = stage_config(BakeConfig, "bake", preset, resolution=res,
+                          cosine_visibility=cosine_visibility or None)  # fmt: skip
+    select = stage_config(SelectConfig, "select", preset, train=train, val=val)
+    summary = bake_capture(capture, out, config, _frames_option(frames), workers, select, true_fits)
+    typer.echo(f"{out}: {len(summary['frames'])} frames, {len(summary['failed'])} failed, "
+               f"mean confidence {summary['mean_confidence'] or 0:.3f}")  # fmt: skip
+    if (out / "metrics.json").exists():
+        from avh.storage import read_json
+
+        overall = read_json(out / "metrics.json")["overall"]
+        typer.echo("against the ground truth: " + ", ".join(f"{k} {v:.3f}" for k, v in overall.items()))
+
+
+@app.command("select")
+def select_cmd(
+    capture: Annotated[Path, typer.Argument(help="capture folder")],
+    out: Annotated[Path, typer.Option(help="selection.json to write")],
+    train: Annotated[int | None, typer.Option(help="training frames (k-means clusters)")] = None,
+    val: Annotated[int | None, typer.Option(help="validation frames")] = None,
+    preset: PresetOption = None,
+    seed: Annotated[int | None, typer.Option(help="k-means seed")] = None,
+    figure: Annotated[Path | None, typer.Option(help="also write the coverage figure (PNG)")] = None,
+) -> None:
+    """Pick varied training poses by k-means on the fits (no quality filter: see bake --frames selected)."""
+    import numpy as np
+
+    from avh.capture.layout import read_capture
+    from avh.config import stage_config
+    from avh.dataset.coverage import plot_coverage
+    from avh.dataset.select import SelectConfig, pose_features, select_frames
+    from avh.storage import write_json
+
+    cap = read_capture(capture)
+    config = stage_config(SelectConfig, "select", preset, train=train, val=val, seed=seed)
+    poses = np.stack([cap.fits[f].pose for f in cap.frames])
+    selection = select_frames(poses, cap.frames, config)
+    write_json(out, selection.to_json())
+    typer.echo(f"{out}: {len(selection.train)} training and {len(selection.val)} validation frames")
+    if figure is not None:
+        rows = np.searchsorted(np.asarray(cap.frames), selection.train)
+        stats = plot_coverage(pose_features(poses, config.features), rows, figure)
+        typer.echo(f"{figure}: mean distance to the nearest selected pose {stats['selection_mean']:.3f} "
+                   f"(uniform in time {stats['uniform_mean']:.3f})")  # fmt: skip
+
+
 def main() -> None:
     """Entry point: Typer handles usage errors; an :class:`AvhError` becomes one line and exit code 2."""
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         app()
     except AvhError as exc:

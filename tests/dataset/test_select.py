@@ -77,3 +77,10 @@ def test_selection_covers_pose_space_better_than_uniform_sampling(tmp_path):
     assert stats["selection_mean"] < stats["uniform_mean"]
     assert plot_coverage(features, rows, tmp_path / "coverage.png") == stats
     assert (tmp_path / "coverage.png").stat().st_size > 10_000
+
+
+def test_a_capture_that_holds_still_gives_fewer_frames_not_an_error():
+    poses = np.zeros((40, 23, 3), np.float32)
+    poses[30:, 5, 0] = np.linspace(0.5, 1.0, 10)  # 11 distinct poses in all
+    sel = select_frames(poses, range(40), SelectConfig(train=15, val=0))
+    assert 1 < len(sel.train) <= 11 and len(set(sel.train)) == len(sel.train)

@@ -13,6 +13,7 @@ taken. Training and validation frames are therefore disjoint and both spread ove
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
@@ -76,24 +77,34 @@ def pose_features(poses: np.ndarray, kind: str = "cos") -> np.ndarray:
 
 
 def cluster_poses(features: np.ndarray, k: int, seed: int) -> list[Cluster]:
-    """k-means with ``k`` clusters; each cluster's frames (row indices) sorted by distance to its centre."""
+    """k-means with ``k`` clusters; each cluster's frames (row indices) sorted by distance to its centre.
+
+    With fewer distinct poses than ``k`` (a capture that holds still), some clusters stay empty and are
+    left out."""
     from sklearn.cluster import KMeans
+    from sklearn.exceptions import ConvergenceWarning
 
     if len(features) < k:
         raise AvhError(f"cannot pick {k} frames from {len(features)}")
-    km = KMeans(n_clusters=k, n_init=1, random_state=seed).fit(features)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # fewer distinct poses than clusters
+        km = KMeans(n_clusters=k, n_init=1, random_state=seed).fit(features)
     distances = np.linalg.norm(features - km.cluster_centers_[km.labels_], axis=1)
     clusters = []
     for c in range(k):
         members = np.flatnonzero(km.labels_ == c)
+        if members.size == 0:
+            continue
         order = members[np.argsort(distances[members], kind="stable")]
         clusters.append(Cluster(frames=order.tolist(), distances=distances[order].tolist()))
     return clusters
 
 
 def _pick(clusters: list[Cluster], frame_ids: Sequence[int], is_good: Callable[[int], bool],
-          rejected: list[int]) -> list[tuple[int, int, float]]:
+          rejected: list[int], prefetch: Callable[[list[int]], None] | None) -> list[tuple[int, int, float]]:
     """Per cluster the nearest frame that passes ``is_good`` as (frame id, cluster, distance)."""
+    if prefetch is not None:
+        prefetch([int(frame_ids[c.frames[0]]) for c in clusters])
     picks = []
     for c, cluster in enumerate(clusters):
         for row, dist in zip(cluster.frames, cluster.distances, strict=True):
@@ -110,11 +121,14 @@ def select_frames(
     frame_ids: Sequence[int],
     config: SelectConfig,
     is_good: Callable[[int], bool] = lambda frame: True,
+    prefetch: Callable[[list[int]], None] | None = None,
 ) -> Selection:
     """Pick ``config.train`` training and ``config.val`` validation frames from ``poses`` (N, J, 3).
 
     ``is_good(frame)`` applies the quality filter; it may bake the frame on demand, and it is asked
-    only about the frames the selection needs. A cluster none of whose frames is good gives no frame.
+    only about the frames the selection needs. ``prefetch(frames)`` is told each round's first
+    candidates before they are asked about, so that they can be baked together (in parallel). A cluster
+    none of whose frames is good gives no frame.
     """
     poses = np.asarray(poses)
     frame_ids = list(frame_ids)
@@ -124,7 +138,7 @@ def select_frames(
         )
     features = pose_features(poses, config.features)
     rejected: list[int] = []
-    train = _pick(cluster_poses(features, config.train, config.seed), frame_ids, is_good, rejected)
+    train = _pick(cluster_poses(features, config.train, config.seed), frame_ids, is_good, rejected, prefetch)
     train_ids = np.array([t[0] for t in train])
     ids = np.asarray(frame_ids)
     near = np.zeros(len(ids), bool)
@@ -139,7 +153,7 @@ def select_frames(
                 f"cannot pick {config.val} validation frames (lower --val or --gap)"
             )
         val_clusters = cluster_poses(features[rest], config.val, config.seed + 1)
-        val = _pick(val_clusters, ids[rest].tolist(), is_good, rejected)
+        val = _pick(val_clusters, ids[rest].tolist(), is_good, rejected, prefetch)
     return Selection(
         train=[t[0] for t in train],
         val=[v[0] for v in val],
