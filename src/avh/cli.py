@@ -139,6 +139,8 @@ def export_onnx_cmd(
 
     export_onnx(load_model(run / "best.pt"), out, opset)
     typer.echo(f"wrote {out}")
+
+
 @capture_app.command("synth")
 def capture_synth(
     out: Annotated[Path, typer.Option(help="capture folder to write; a rerun resumes it")],
@@ -236,9 +238,30 @@ def select_cmd(
                    f"(uniform in time {stats['uniform_mean']:.3f})")  # fmt: skip
 
 
+@app.command("demo")
+def demo_cmd(
+    out: Annotated[Path, typer.Option(help="folder for everything the demo makes; a rerun resumes")] = Path(
+        "out/demo"
+    ),
+    preset: Annotated[str, typer.Option(help="'cpu' (minutes on 2 cores) or 'paper' (GPU hours)")] = "cpu",
+    frames: Annotated[int | None, typer.Option(help="frames of the synthetic capture")] = None,
+    workers: Annotated[int, typer.Option(help="frames baked in parallel")] = 2,
+    seed: Annotated[int, typer.Option(help="seed of the capture, selection and training")] = 0,
+) -> None:
+    """Run the whole pipeline on the embedded synthetic performer: capture, bake, select, train, export."""
+    from avh.demo import run_demo
+
+    summary = run_demo(out, preset, frames, workers, seed)
+    model = summary["evaluation"]["model"]
+    typer.echo(f"{out}: done in {sum(summary['seconds'].values()) / 60:.1f} min; validation PSNR "
+               f"{model['psnr_db']:.2f} dB, displacement error {model['displacement_mm']:.2f} mm; "
+               f"network in {out / 'avatar.onnx'}")  # fmt: skip
+
+
 def main() -> None:
     """Entry point: Typer handles usage errors; an :class:`AvhError` becomes one line and exit code 2."""
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    logging.getLogger("avh").setLevel(logging.INFO)
     try:
         app()
     except AvhError as exc:

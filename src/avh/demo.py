@@ -1,0 +1,103 @@
+"""``avh demo``: the whole pipeline on the embedded synthetic performer, with no data at all.
+
+```
+OUT/capture/    the synthetic capture (scans, fits, ground truth)        avh capture synth
+OUT/bake/       maps of the selected frames, selection, dataset, metrics  avh bake --frames selected
+OUT/run/        the trained network, logs, metrics against baselines     avh train, avh evaluate
+OUT/avatar.onnx the network for Unity or a browser                       avh export-onnx
+OUT/figures/    the selected poses, and how they cover the pose space
+```
+Every step resumes: a rerun skips what is finished.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avh.bake.frame import BakeConfig
+from avh.config import stage_config
+from avh.dataset.select import SelectConfig, pose_features
+from avh.storage import read_json, write_json, write_png
+
+log = logging.getLogger("avh.demo")
+
+
+def run_demo(out: str | Path, preset: str = "cpu", frames: int | None = None, workers: int = 2,
+             seed: int = 0) -> dict[str, Any]:
+    """Run every stage on a synthetic capture into ``out``; returns the summary written to
+    ``out/demo.json``."""
+    from avh.bake.stage import bake_capture
+    from avh.capture.synthetic import SynthConfig, synthesize_capture
+    from avh.model.evaluate import evaluate_run, markdown_table
+    from avh.model.export import export_onnx
+    from avh.model.network import ModelConfig
+    from avh.model.train import TrainConfig, load_model, train_folder
+
+    out = Path(out)
+    seconds: dict[str, float] = {}
+    bake_config = stage_config(BakeConfig, "bake", preset)
+    synth = stage_config(SynthConfig, "capture", preset, out=out / "capture", frames=frames, seed=seed,
+                         gt_res=bake_config.resolution)  # fmt: skip
+
+    clock = time.perf_counter()
+    log.info("1/4 synthetic capture: %d frames in %s", synth.frames, synth.out)
+    synthesize_capture(synth)
+    seconds["capture"] = time.perf_counter() - clock
+
+    clock = time.perf_counter()
+    log.info("2/4 pose selection and bake on demand at %d²", bake_config.resolution)
+    select = stage_config(SelectConfig, "select", preset, seed=seed)
+    bake = bake_capture(synth.out, out / "bake", bake_config, "selected", workers, select)
+    seconds["bake"] = time.perf_counter() - clock
+    _figures(out, synth.out)
+
+    clock = time.perf_counter()
+    model_config = stage_config(ModelConfig, "model", preset)
+    train_config = stage_config(TrainConfig, "train", preset, seed=seed)
+    log.info("3/4 training (%s preset: %d², fc %d, latent %d, %d epochs)", preset, model_config.resolution,
+             model_config.fc, model_config.latent, train_config.epochs)
+    result = train_folder(out / "bake", out / "run", model_config, train_config, resume=True)
+    seconds["train"] = time.perf_counter() - clock
+
+    clock = time.perf_counter()
+    log.info("4/4 evaluation and ONNX export")
+    evaluation = evaluate_run(out / "run")
+    export_onnx(load_model(out / "run" / "best.pt"), out / "avatar.onnx")
+    seconds["evaluate_export"] = time.perf_counter() - clock
+    log.info("%s", markdown_table(evaluation["metrics"]))
+
+    summary = {
+        "preset": preset,
+        "frames": synth.frames,
+        "bake": {"frames": len(bake["frames"]), "failed": bake["failed"],
+                 "mean_confidence": bake["mean_confidence"]},
+        "bake_metrics": read_json(out / "bake" / "metrics.json")["overall"],
+        "train": {"epochs": result.epochs, "best_val_loss": result.best_val_loss},
+        "evaluation": evaluation["metrics"],
+        "seconds": seconds,
+    }  # fmt: skip
+    write_json(out / "demo.json", summary)
+    return summary
+
+
+def _figures(out: Path, capture_dir: Path) -> None:
+    """The paper's selection figure: the selected poses rendered, and their coverage of the pose space."""
+    from avh.body import load_body
+    from avh.capture.layout import read_capture
+    from avh.dataset.coverage import plot_coverage
+    from avh.render.bodies import pose_grid
+
+    capture = read_capture(capture_dir)
+    selection = read_json(out / "bake" / "selection.json")
+    body = load_body(capture.body_model)
+    poses = np.stack([capture.fits[f].pose for f in capture.frames])
+    rows = np.searchsorted(np.asarray(capture.frames), selection["train"])
+    figures = out / "figures"
+    write_png(figures / "selected_poses.png", pose_grid(body, poses[rows], capture.shape))
+    features = pose_features(poses, selection["config"]["features"])
+    plot_coverage(features, rows, figures / "selection_coverage.png")
