@@ -62,11 +62,13 @@ MAX_REACH = 0.12
 """How far (metres) along the body normal the ground truth looks for the clothed surface."""
 RAY_START = 0.001
 """The ground truth's rays start this far (metres) behind the body point in each direction."""
-FIT_ROTATION_NOISE = np.radians(1.5)
-"""Per-frame and per-joint-bias standard deviation of the provided fits' joint rotations."""
-FIT_GLOBAL_NOISE = np.radians(1.0)
-FIT_TRANSLATION_NOISE = 0.004
-FIT_SHAPE_NOISE = 0.01
+FIT_ROTATION_NOISE = np.radians(0.5)
+"""Per-frame and per-joint-bias standard deviation of the provided fits' joint rotations. Errors add up
+along the kinematic chains: at 0.5° the fitted body lies a median ~10 mm from the scan (4.7 mm with the
+true fit, the clothes' offset), as a fit with a scan-distance term does; 1.5° gave 20–50 mm."""
+FIT_GLOBAL_NOISE = np.radians(0.3)
+FIT_TRANSLATION_NOISE = 0.002
+FIT_SHAPE_NOISE = 0.003
 
 
 @dataclass
@@ -430,7 +432,7 @@ def plan_capture(body: AnnyBody, performer: Performer, config: SynthConfig) -> P
     for f in sorted(rng.choice(np.arange(1, n), size=count, replace=False).tolist()) if count else []:
         angle = rng.uniform(0, 2 * np.pi)
         broken[int(f)] = {"direction": [float(np.cos(angle)), float(np.sin(angle)), 0.0],
-                          "keep": float(rng.uniform(0.75, 0.88))}  # fmt: skip
+                          "keep": float(rng.uniform(0.45, 0.65))}  # fmt: skip
     return Plan(motion, truth, fits, fit_shape, segments, broken)
 
 
