@@ -74,6 +74,7 @@ def train_cmd(
     fc: Annotated[int | None, typer.Option(help="feature cuboid side (overrides the preset)")] = None,
     latent: Annotated[int | None, typer.Option(help="latent pose size (overrides the preset)")] = None,
     resolution: Annotated[int | None, typer.Option(help="map resolution to train at")] = None,
+    in_memory: Annotated[bool, typer.Option(help="hold all frames in memory, else read from disk")] = True,
 ) -> None:
     """Train the pose -> (texture, displacement) network; under torchrun on every GPU (DDP).
 
@@ -88,7 +89,7 @@ def train_cmd(
         model_config, config = _model_and_train_configs(preset, epochs=epochs, device=device, compile=compile)
         sizes = {"fc": fc, "latent": latent, "resolution": resolution}
         model_config = dataclasses.replace(model_config, **{k: v for k, v in sizes.items() if v is not None})
-    result = train_folder(dataset, out, model_config, config, resume=resume)
+    result = train_folder(dataset, out, model_config, config, resume=resume, in_memory=in_memory)
     if os.environ.get("RANK", "0") == "0":  # under torchrun, one summary
         typer.echo(
         f"{out}: {result.epochs} epochs, final validation loss {result.final_val_loss:.4e}, best "

@@ -64,3 +64,27 @@ def test_downsample_keeps_outliers_out_of_the_displacement():
     assert downsample(data, 16) is data
     with pytest.raises(AvhError, match="whole-number"):
         downsample(data, 6)
+
+
+def test_frames_on_disk_equal_the_in_memory_dataset(tmp_path):
+    from avh.model.data import open_frames
+
+    splits = smooth_splits(3, 2, resolution=16, n_joints=2)
+    write_dataset(tmp_path / "ds", splits)
+    memory = open_dataset(tmp_path / "ds")
+    disk_train, disk_val = open_frames(tmp_path / "ds", resolution=8)
+    assert len(disk_train) == 3 and len(disk_val) == 2 and disk_train.n_joints == 2
+    small = downsample(memory.train, 8)
+    for i in range(3):
+        for key, value in disk_train[i].items():
+            torch.testing.assert_close(value, small[i][key], atol=1e-6, rtol=0)
+    assert open_frames(tmp_path / "ds")[1][0]["texture"].shape == (3, 16, 16)
+
+
+def test_memory_cost_of_the_paper_dataset():
+    """24 MiB a frame at 1024² with a uint8 texture: 110 frames take 2.6 GiB."""
+    r = 1024
+    maps = np.zeros((1, 3, r, r)), np.zeros((1, 1, r, r)), np.zeros((1, 1, r, r))
+    one = MapsDataset(np.zeros((1, 23, 3)), np.zeros((1, 3, r, r), np.uint8), *maps, np.zeros((1, 1, r, r), bool))
+    assert abs(one.nbytes / 2**20 - 24.0) < 0.01
+    assert abs(110 * one.nbytes / 2**30 - 2.58) < 0.01

@@ -103,6 +103,11 @@ class MapsDataset(Dataset):
             "valid": self.valid[idx],
         }
 
+    @property
+    def nbytes(self) -> int:
+        """Memory the frames take: 24 MiB a frame at 1024² (uint8 texture), 2.6 GiB for 110 frames."""
+        return sum(getattr(self, key).nbytes for key in KEYS)
+
     def to(self, device: torch.device | str) -> MapsDataset:
         """A copy with every tensor on ``device`` (a whole dataset fits a GPU: 24 MB a frame at 1024²)."""
         return MapsDataset(*(getattr(self, key).to(device) for key in KEYS))
@@ -175,9 +180,31 @@ def read_frame(folder: Path, resolution: int) -> dict[str, np.ndarray]:
     return maps
 
 
-def open_dataset(path: str | os.PathLike) -> MapsSplits:
-    """Read a dataset folder (layout in this module's docstring) into memory."""
-    root = Path(path)
+class FramesOnDisk(Dataset):
+    """A dataset's frames read from disk when asked for, at ``resolution`` (for more frames than fit
+    in memory); items are those of :class:`MapsDataset`."""
+
+    def __init__(
+        self, root: Path, frames: list[int], poses: np.ndarray, stored: int, resolution: int
+    ) -> None:
+        self.root, self.frames, self.poses = root, frames, torch.as_tensor(poses, dtype=torch.float32)
+        self.stored, self.resolution = stored, resolution
+
+    @property
+    def n_joints(self) -> int:
+        return self.poses.shape[1]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        maps = read_frame(frame_dir(self.root, self.frames[index]), self.stored)
+        one = MapsDataset(self.poses[index : index + 1], *(maps[k][None] for k in KEYS[1:]))
+        return downsample(one, self.resolution)[0]
+
+
+def _read_index(root: Path) -> tuple[int, dict[str, tuple[list[int], np.ndarray]]]:
+    """``dataset.json``: the stored resolution and, per split, its frames and poses."""
     meta = read_json(root / "dataset.json")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise AvhError(f"{root / 'dataset.json'}: not an avh maps dataset (format must be {FORMAT!r})")
@@ -195,6 +222,22 @@ def open_dataset(path: str | os.PathLike) -> MapsSplits:
     for name, (frames, _) in splits.items():
         if not frames:
             raise AvhError(f"{root / 'dataset.json'}: no {name} frames")
+    return resolution, splits
+
+
+def open_frames(path: str | os.PathLike, resolution: int | None = None) -> tuple[FramesOnDisk, FramesOnDisk]:
+    """A dataset folder's training and validation frames, read from disk on access at ``resolution``
+    (default: as stored)."""
+    root = Path(path)
+    stored, splits = _read_index(root)
+    return tuple(FramesOnDisk(root, frames, poses, stored, resolution or stored)  # type: ignore[return-value]
+                 for frames, poses in (splits["train"], splits["val"]))
+
+
+def open_dataset(path: str | os.PathLike) -> MapsSplits:
+    """Read a dataset folder (layout in this module's docstring) into memory."""
+    root = Path(path)
+    resolution, splits = _read_index(root)
     datasets = {}
     with ThreadPoolExecutor(min(8, os.cpu_count() or 1)) as pool:
         for name, (frames, poses) in splits.items():

@@ -34,7 +34,7 @@ from torch import nn
 from torch.utils.data import BatchSampler, DataLoader, Dataset, DistributedSampler
 
 from avh.errors import AvhError
-from avh.model.data import MapsDataset, downsample, open_dataset
+from avh.model.data import MapsDataset, downsample, open_dataset, open_frames
 from avh.model.distributed import setup, synchronise_batch_norm, teardown
 from avh.model.losses import avh_loss
 from avh.model.network import AVHNet, ModelConfig
@@ -234,12 +234,19 @@ def train_folder(
     model_config: ModelConfig,
     config: TrainConfig,
     resume: bool = False,
+    in_memory: bool = True,
 ) -> TrainResult:
     """The ``train`` stage: train on a dataset folder (:func:`avh.model.data.open_dataset`), its maps reduced
-    to the model's resolution; the number of joints comes from the dataset."""
-    splits = open_dataset(dataset)
-    model_config = dataclasses.replace(model_config, n_joints=splits.train.n_joints)
-    train_data, val_data = (downsample(d, model_config.resolution) for d in (splits.train, splits.val))
+    to the model's resolution; the number of joints comes from the dataset. ``in_memory`` holds every
+    frame in memory (24 MiB a frame at 1024²); otherwise frames are read from disk as batches need them."""
+    train_data: Dataset
+    val_data: Dataset
+    if in_memory:
+        splits = open_dataset(dataset)
+        train_data, val_data = (downsample(d, model_config.resolution) for d in (splits.train, splits.val))
+    else:
+        train_data, val_data = open_frames(dataset, model_config.resolution)
+    model_config = dataclasses.replace(model_config, n_joints=train_data.n_joints)
     return train(train_data, val_data, model_config, config, out, resume, str(Path(dataset).resolve()))
 
 
