@@ -84,7 +84,8 @@ def test_frames_on_disk_equal_the_in_memory_dataset(tmp_path):
 def test_memory_cost_of_the_paper_dataset():
     """24 MiB a frame at 1024² with a uint8 texture: 110 frames take 2.6 GiB."""
     r = 1024
+    texture, valid = np.zeros((1, 3, r, r), np.uint8), np.zeros((1, 1, r, r), bool)
     maps = np.zeros((1, 3, r, r)), np.zeros((1, 1, r, r)), np.zeros((1, 1, r, r))
-    one = MapsDataset(np.zeros((1, 23, 3)), np.zeros((1, 3, r, r), np.uint8), *maps, np.zeros((1, 1, r, r), bool))
+    one = MapsDataset(np.zeros((1, 23, 3)), texture, *maps, valid)
     assert abs(one.nbytes / 2**20 - 24.0) < 0.01
     assert abs(110 * one.nbytes / 2**30 - 2.58) < 0.01
