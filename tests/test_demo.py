@@ -1,0 +1,35 @@
+"""``avh demo`` end to end, at a tiny size: every stage runs and hands its output to the next."""
+
+import json
+
+import onnx
+
+from avh.config import PRESETS
+from avh.demo import run_demo
+
+TINY_PRESET = {
+    "capture": {"frames": 40, "atlas_res": 256, "triangles": 8_000, "segment_length": 20, "subdivision": 1,
+                "broken_every": 40, "contact_sheet": False, "parallel": False},
+    "bake": {"resolution": 32},
+    "select": {"train": 4, "val": 2, "gap": 1},
+    "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32},
+    "train": {"epochs": 2, "batch_size": 4, "progress": False, "tensorboard": False},
+}  # fmt: skip
+
+
+def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
+    monkeypatch.setitem(PRESETS, "tiny", TINY_PRESET)
+    summary = run_demo(tmp_path, preset="tiny", workers=1)
+    assert summary["frames"] == 40 and summary["train"]["epochs"] == 2
+    assert set(summary["evaluation"]) == {"model", "nearest_frame", "mean_maps"}
+    dataset = json.loads((tmp_path / "bake" / "dataset.json").read_text())
+    assert len(dataset["train"]) == 4 and len(dataset["val"]) == 2
+    assert {"coverage", "surface_error_mean_mm"} <= set(summary["bake_metrics"])
+    model = onnx.load(str(tmp_path / "avatar.onnx"))
+    assert model.opset_import[0].version == 15
+    for name in ("selected_poses.png", "selection_coverage.png"):
+        assert (tmp_path / "figures" / name).stat().st_size > 1000
+    stamp = (tmp_path / "run" / "best.pt").stat().st_mtime_ns
+    again = run_demo(tmp_path, preset="tiny", workers=1)  # everything is done: nothing is redone
+    assert (tmp_path / "run" / "best.pt").stat().st_mtime_ns == stamp
+    assert again["evaluation"] == summary["evaluation"]
