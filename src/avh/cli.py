@@ -185,6 +185,7 @@ def bake_cmd(
     preset: PresetOption = None,
     train: Annotated[int | None, typer.Option(help="with --frames selected: training frames")] = None,
     val: Annotated[int | None, typer.Option(help="with --frames selected: validation frames")] = None,
+    gap: Annotated[int | None, typer.Option(help="with --frames selected: see avh select")] = None,
     cosine_visibility: Annotated[bool, typer.Option(help="cosine-weighted visibility rays")] = False,
     true_fits: Annotated[bool, typer.Option(help="synthetic captures: bake with the true fits")] = False,
 ) -> None:
@@ -196,7 +197,7 @@ def bake_cmd(
 
     config = stage_config(BakeConfig, "bake", preset, resolution=res,
                           cosine_visibility=cosine_visibility or None)  # fmt: skip
-    select = stage_config(SelectConfig, "select", preset, train=train, val=val)
+    select = stage_config(SelectConfig, "select", preset, train=train, val=val, gap=gap)
     summary = bake_capture(capture, out, config, _frames_option(frames), workers, select, true_fits)
     typer.echo(f"{out}: {len(summary['frames'])} frames, {len(summary['failed'])} failed, "
                f"mean confidence {summary['mean_confidence'] or 0:.3f}")  # fmt: skip
@@ -213,29 +214,29 @@ def select_cmd(
     out: Annotated[Path, typer.Option(help="selection.json to write")],
     train: Annotated[int | None, typer.Option(help="training frames (k-means clusters)")] = None,
     val: Annotated[int | None, typer.Option(help="validation frames")] = None,
+    gap: Annotated[int | None, typer.Option(help="min. frames between validation and training")] = None,
     preset: PresetOption = None,
     seed: Annotated[int | None, typer.Option(help="k-means seed")] = None,
-    figure: Annotated[Path | None, typer.Option(help="also write the coverage figure (PNG)")] = None,
+    figures: Annotated[Path | None, typer.Option(help="folder for the pose grid and coverage plot")] = None,
 ) -> None:
     """Pick varied training poses by k-means on the fits (no quality filter: see bake --frames selected)."""
     import numpy as np
 
     from avh.capture.layout import read_capture
     from avh.config import stage_config
-    from avh.dataset.coverage import plot_coverage
-    from avh.dataset.select import SelectConfig, pose_features, select_frames
+    from avh.dataset.figures import selection_figures
+    from avh.dataset.select import SelectConfig, select_frames
     from avh.storage import write_json
 
     cap = read_capture(capture)
-    config = stage_config(SelectConfig, "select", preset, train=train, val=val, seed=seed)
+    config = stage_config(SelectConfig, "select", preset, train=train, val=val, gap=gap, seed=seed)
     poses = np.stack([cap.fits[f].pose for f in cap.frames])
     selection = select_frames(poses, cap.frames, config)
     write_json(out, selection.to_json())
     typer.echo(f"{out}: {len(selection.train)} training and {len(selection.val)} validation frames")
-    if figure is not None:
-        rows = np.searchsorted(np.asarray(cap.frames), selection.train)
-        stats = plot_coverage(pose_features(poses, config.features), rows, figure)
-        typer.echo(f"{figure}: mean distance to the nearest selected pose {stats['selection_mean']:.3f} "
+    if figures is not None:
+        stats = selection_figures(cap, selection.train, config.features, figures)
+        typer.echo(f"{figures}: mean distance to the nearest selected pose {stats['selection_mean']:.3f} "
                    f"(uniform in time {stats['uniform_mean']:.3f})")  # fmt: skip
 
 

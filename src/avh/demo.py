@@ -17,12 +17,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from avh.bake.frame import BakeConfig
+from avh.capture.layout import read_capture
 from avh.config import stage_config
-from avh.dataset.select import SelectConfig, pose_features
-from avh.storage import read_json, write_json, write_png
+from avh.dataset.figures import selection_figures
+from avh.dataset.select import SelectConfig
+from avh.storage import read_json, write_json
 
 log = logging.getLogger("avh.demo")
 
@@ -54,7 +54,8 @@ def run_demo(out: str | Path, preset: str = "cpu", frames: int | None = None, wo
     select = stage_config(SelectConfig, "select", preset, seed=seed)
     bake = bake_capture(synth.out, out / "bake", bake_config, "selected", workers, select)
     seconds["bake"] = time.perf_counter() - clock
-    _figures(out, synth.out)
+    selection = read_json(out / "bake" / "selection.json")
+    selection_figures(read_capture(synth.out), selection["train"], select.features, out / "figures")
 
     clock = time.perf_counter()
     model_config = stage_config(ModelConfig, "model", preset)
@@ -83,21 +84,3 @@ def run_demo(out: str | Path, preset: str = "cpu", frames: int | None = None, wo
     }  # fmt: skip
     write_json(out / "demo.json", summary)
     return summary
-
-
-def _figures(out: Path, capture_dir: Path) -> None:
-    """The paper's selection figure: the selected poses rendered, and their coverage of the pose space."""
-    from avh.body import load_body
-    from avh.capture.layout import read_capture
-    from avh.dataset.coverage import plot_coverage
-    from avh.render.bodies import pose_grid
-
-    capture = read_capture(capture_dir)
-    selection = read_json(out / "bake" / "selection.json")
-    body = load_body(capture.body_model)
-    poses = np.stack([capture.fits[f].pose for f in capture.frames])
-    rows = np.searchsorted(np.asarray(capture.frames), selection["train"])
-    figures = out / "figures"
-    write_png(figures / "selected_poses.png", pose_grid(body, poses[rows], capture.shape))
-    features = pose_features(poses, selection["config"]["features"])
-    plot_coverage(features, rows, figures / "selection_coverage.png")

@@ -1,0 +1,18 @@
+import json
+
+from typer.testing import CliRunner
+
+from avh.cli import app
+
+
+def test_avh_select_writes_the_selection_and_its_figures(tiny_capture, tmp_path):
+    capture, _ = tiny_capture
+    args = ["select", str(capture), "--out", str(tmp_path / "sel.json"), "--train", "3", "--val", "1",
+            "--gap", "0", "--figures", str(tmp_path / "fig")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    selection = json.loads((tmp_path / "sel.json").read_text())
+    assert len(selection["train"]) == 3 and len(selection["val"]) == 1
+    assert not set(selection["train"]) & set(selection["val"])
+    assert (tmp_path / "fig" / "selected_poses.png").stat().st_size > 1000
+    assert (tmp_path / "fig" / "selection_coverage.png").stat().st_size > 1000
