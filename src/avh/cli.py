@@ -53,9 +53,9 @@ def capture_synth(
     motion: Annotated[Path | None, typer.Option(help="SMPL motion (AMASS .npz, EasyMocap) to use")] = None,
     gt_res: Annotated[int, typer.Option(help="resolution of the ground-truth maps")] = 512,
     atlas_res: Annotated[int, typer.Option(help="resolution of each scan's texture atlas")] = 2048,
-    triangles: Annotated[int, typer.Option(help="triangles per scan mesh")] = 70_000,
+    triangles: Annotated[int, typer.Option(help="triangles per scan mesh")] = 60_000,
     segment_length: Annotated[int, typer.Option(help="frames per topology/atlas segment")] = 25,
-    subdivision: Annotated[int, typer.Option(help="subdivisions of the body mesh for the true surface")] = 2,
+    subdivision: Annotated[int, typer.Option(help="subdivisions of the body mesh for the true surface")] = 1,
     broken_every: Annotated[int, typer.Option(help="about one broken frame per this many frames")] = 60,
     contact_sheet: Annotated[bool, typer.Option(help="render contact_sheet.png")] = True,
 ) -> None:

@@ -173,7 +173,7 @@ def cloth_fields(wardrobe: Wardrobe, dense: scipy.sparse.csr_matrix) -> ClothFie
         d = rest - centre
         along = d @ axis
         around = np.arctan2(d @ b2, d @ b1)
-        envelope = np.exp(-((along / width) ** 2)) * cloth
+        envelope = np.maximum(1.0 - (along / (2 * width)) ** 2, 0.0) ** 2 * cloth  # C¹, zero beyond 2 widths
         envelope *= np.clip(weights[:, [_J[j] for j in region]].sum(1) * 1.5, 0.0, 1.0)
         fold = np.cos(2 * np.pi * along / wavelength + 1.3 * np.sin(2 * around) + 0.7 * k)
         heights.append(envelope * (FOLD_AMPLITUDE * fold + BULGE))

@@ -3,8 +3,8 @@
 An :class:`~avh.body.anny.AnnyBody` with a non-default phenotype wears clothes that deform with the
 pose (:mod:`avh.capture.clothing`), coloured by a procedural texture (:mod:`avh.capture.appearance`),
 and moves through everyday actions (:mod:`avh.capture.motion_synth`) or a given SMPL motion. The
-clothed surface is the body's skin surface, midpoint-subdivided (``subdivision`` levels: 427 k
-triangles at 2) and moved by the cloth model: the *dense surface*, which is the truth.
+clothed surface is the body's skin surface, midpoint-subdivided (``subdivision`` levels: 107 k
+triangles at 1, 427 k at 2) and moved by the cloth model: the *dense surface*, which is the truth.
 
 Scans are made as volumetric video makes them: every ``segment_length`` frames the dense surface of the
 segment's first frame is remeshed (Open3D quadric decimation to ``triangles``), given small holes, a new
@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -85,12 +85,13 @@ class SynthConfig:
     """Resolution of the ground-truth maps."""
     atlas_res: int = 2048
     """Resolution of each scan's texture atlas."""
-    triangles: int = 70_000
+    triangles: int = 60_000
     """Triangles of each segment's scan mesh (before holes)."""
     segment_length: int = 25
     """Frames per topology segment."""
-    subdivision: int = 2
-    """Midpoint subdivisions of the body's skin mesh that make the dense (true) surface."""
+    subdivision: int = 1
+    """Midpoint subdivisions of the body's skin mesh that make the dense (true) surface: 1 gives 107 k
+    triangles, 2 gives 427 k (a finer truth, ~2× the time per frame)."""
     broken_every: int = 60
     """About one broken frame per this many frames (at least one in a capture of 4 frames or more)."""
     contact_sheet: bool = True
@@ -241,8 +242,9 @@ def remesh(
     cloth: np.ndarray, dense_faces: np.ndarray, triangles: int, atlas_res: int, seed: list[int]
 ) -> Remesh:
     """Remesh a dense surface as a scan: quadric decimation to ``triangles``, a few small holes, an
-    xatlas atlas (``max_chart_area`` 0.02) packed for ``atlas_res``, and each remaining vertex attached
-    to its closest point on the dense surface. Pure, so that it can run in a worker process."""
+    xatlas atlas (``max_chart_area`` 0.02, ``max_boundary_length`` 0.5 m) packed for ``atlas_res``, and
+    each remaining vertex attached to its closest point on the dense surface. Pure, so that it can run
+    in a worker process."""
     import open3d as o3d
     import xatlas
 
@@ -271,6 +273,7 @@ def remesh(
     atlas.add_mesh(vertices, faces.astype(np.uint32))
     chart_options = xatlas.ChartOptions()
     chart_options.max_chart_area = 0.02
+    chart_options.max_boundary_length = 0.5  # metres: shorter chart borders unwrap 1.6× faster
     pack_options = xatlas.PackOptions()
     pack_options.resolution = atlas_res
     pack_options.padding = 2
@@ -536,7 +539,8 @@ def synthesize_capture(config: SynthConfig, body: AnnyBody | None = None) -> dic
                 timings[name] = timings.get(name, 0.0) + value
             for f in todo:
                 step = time.perf_counter()
-                write_frame(out, f, segment, performer, gt, plan, config)
+                for name, value in write_frame(out, f, segment, performer, gt, plan, config).items():
+                    timings[name] = timings.get(name, 0.0) + value
                 timings["frames"] = timings.get("frames", 0.0) + time.perf_counter() - step
             log.info("segment %d/%d written", k + 1, len(plan.segments))
     if config.contact_sheet:
@@ -557,14 +561,15 @@ def write_frame(
     gt: GroundTruth,
     plan: Plan,
     config: SynthConfig,
-) -> None:
-    """Write one frame's scan (OBJ + MTL + PNG) and ground truth (texture.png, position.exr)."""
+) -> dict[str, float]:
+    """Write one frame's scan (OBJ + MTL + PNG) and ground truth (texture.png, position.exr); returns
+    the seconds spent on each step."""
+    clock = _Clock()
     truth = performer.truth(plan.motion.poses[frame])
+    clock.lap("truth")
     rng = np.random.default_rng([config.seed, 3, frame])
-    vertices = np.asarray(segment.attach @ truth.cloth) + rng.normal(
-        0.0, SCAN_NOISE, (segment.attach.shape[0], 3)
-    )
-    vertices = _world(vertices, plan.truth_fits[frame])
+    noise = rng.normal(0.0, SCAN_NOISE, (segment.attach.shape[0], 3))
+    vertices = _world(np.asarray(segment.attach @ truth.cloth) + noise, plan.truth_fits[frame])
     faces_text = segment.faces_text
     if frame in plan.broken:
         cut = plan.broken[frame]
@@ -573,8 +578,30 @@ def write_frame(
         keep = inside[segment.mesh.faces].all(axis=1)
         faces_text = obj_faces_text(segment.mesh.faces[keep], segment.mesh.uv_faces[keep])
     folder = out / "scans" / frame_name(frame)
-    write_png(folder / "scan.png", segment.texture(truth.bend), compression=1)
-    write_obj(folder / "scan.obj", vertices, segment.uv_text, faces_text, "scan.png")
-    position, texture = gt.maps(truth)
-    write_exr(out / "ground_truth" / frame_name(frame) / "position.exr", position)
-    write_png(out / "ground_truth" / frame_name(frame) / "texture.png", texture)
+    texture = segment.texture(truth.bend)
+    clock.lap("scan_texture")
+    with ThreadPoolExecutor(1) as writer:  # encode the 2048² PNG while the ground truth is computed
+        png = writer.submit(write_png, folder / "scan.png", texture, compression=1)
+        write_obj(folder / "scan.obj", vertices, segment.uv_text, faces_text, "scan.png")
+        clock.lap("scan_obj")
+        position, texture = gt.maps(truth)
+        clock.lap("truth_maps")
+        write_exr(out / "ground_truth" / frame_name(frame) / "position.exr", position)
+        write_png(out / "ground_truth" / frame_name(frame) / "texture.png", texture)
+        clock.lap("truth_write")
+        png.result()
+        clock.lap("scan_png_wait")
+    return clock.laps
+
+
+class _Clock:
+    """Seconds between successive ``lap`` calls, by name."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self.last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = self.laps.get(name, 0.0) + now - self.last
+        self.last = now
