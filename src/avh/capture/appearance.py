@@ -1,6 +1,8 @@
 """The performer's procedural texture: check shirt, denim, skin, hair and shoes as a solid texture of
 the rest-pose surface point, so that it is continuous across UV seams and defined for any material point.
-Colours are sRGB in [0, 1]; the pose-dependent part (wrinkle shading) multiplies them per frame."""
+Colours are sRGB in [0, 1]; the pose-dependent part (wrinkle shading) multiplies them per frame. Feature
+sizes: check lines 7 mm and 3 mm wide every 45 mm, denim twill 12 mm, hair strands 10 mm (a 512²
+ground-truth texel is about 3.5 mm on the body)."""
 
 from __future__ import annotations
 
@@ -26,19 +28,19 @@ def _band(t: np.ndarray, period: float, width: float, offset: float = 0.0) -> np
 def _shirt(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     around = np.arctan2(y + 0.03, x) * 0.14  # arc length around the body: vertical lines follow the torso
     checks = np.maximum(_band(z, 0.045, 0.007), _band(around, 0.045, 0.007))
-    thin = np.maximum(_band(z, 0.045, 0.002, 0.022), _band(around, 0.045, 0.002, 0.022))
+    thin = np.maximum(_band(z, 0.045, 0.003, 0.021), _band(around, 0.045, 0.003, 0.021))
     colour = np.where(checks[:, None] > 0, SHIRT_LINES, np.where(thin[:, None] > 0, SHIRT_THIN, SHIRT))
     return colour * (1.0 - 0.25 * checks * thin)[:, None]  # darker where lines cross
 
 
 def _denim(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
-    twill = 0.88 + 0.12 * np.sin(2 * np.pi * (z + 0.07 * np.arctan2(y, x) + 0.3 * x) / 0.004)
+    twill = 0.88 + 0.12 * np.sin(2 * np.pi * (z + 0.07 * np.arctan2(y, x) + 0.3 * x) / 0.012)
     fade = 1.0 + 0.25 * np.exp(-(((z - 0.5) / 0.12) ** 2)) * (y < -0.03)  # worn knees
     return np.asarray(DENIM)[None, :] * (twill * fade)[:, None]
 
 
 def _hair(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
-    strands = 0.8 + 0.2 * np.sin(2 * np.pi * (x * 0.9 + y * 0.4) / 0.005 + 3.0 * np.sin(z / 0.02))
+    strands = 0.8 + 0.2 * np.sin(2 * np.pi * (x * 0.9 + y * 0.4) / 0.01 + 3.0 * np.sin(z / 0.02))
     return np.asarray(HAIR)[None, :] * strands[:, None]
 
 

@@ -1,8 +1,5 @@
-"""A contact sheet of a capture: a few scans rendered from the front with their textures.
-
-A plain orthographic ray-cast render (Open3D): each pixel shows the scan's texture (nearest texel) at the
-hit, shaded by the facing ratio; the frame index is written under each view.
-"""
+"""A contact sheet of a capture: a few scans rendered from the front with their textures
+(:mod:`avh.render.raycast`), one camera for all, the frame index written under each view."""
 
 from __future__ import annotations
 
@@ -12,72 +9,39 @@ import numpy as np
 
 from avh.capture.layout import read_capture
 from avh.capture.scan_io import load_scan
-from avh.geometry.mesh import Mesh, face_normals
+from avh.render.raycast import contact_sheet, framing_camera, render
 from avh.storage import write_png
 
-BACKGROUND = (235, 235, 235)
 
-
-def render_front(
-    mesh: Mesh, height: int = 384, extent: float = 2.0, centre_x: float | None = None
-) -> np.ndarray:
-    """(height, height/2, 3) uint8 orthographic view of a Z-up mesh from its front (−Y), floor at the
-    bottom, ``extent`` metres tall."""
-    import open3d as o3d
-
-    from avh.capture.synthetic import _scene
-
-    width = int(height * 0.6)
-    pixel = extent / height
-    cx = float(np.median(mesh.vertices[:, 0])) if centre_x is None else centre_x
-    cy = float(mesh.vertices[:, 1].min()) - 1.0
-    j, i = np.meshgrid(np.arange(width), np.arange(height))
-    rays = np.zeros((height, width, 6), dtype=np.float32)
-    rays[..., 0] = cx + (j + 0.5 - width / 2) * pixel
-    rays[..., 1] = cy
-    rays[..., 2] = extent - (i + 0.5) * pixel - 0.05
-    rays[..., 4] = 1.0
-    hit = _scene(mesh.vertices, mesh.faces).cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
-    found = np.isfinite(hit["t_hit"].numpy())
-    ids = hit["primitive_ids"].numpy().astype(np.int64)[found]
-    ab = hit["primitive_uvs"].numpy()[found]
-    image = np.tile(np.asarray(BACKGROUND, dtype=np.uint8), (height * width, 1))
-    facing = np.abs(face_normals(mesh.vertices, mesh.faces)[ids, 1])
-    if mesh.has_texture:
-        bary = np.stack([1 - ab[:, 0] - ab[:, 1], ab[:, 0], ab[:, 1]], axis=1)
-        uv = np.einsum("nk,nkc->nc", bary, mesh.uv[mesh.uv_faces[ids]])
-        th, tw = mesh.texture.shape[:2]
-        col = np.clip((uv[:, 0] * tw).astype(int), 0, tw - 1)
-        row = np.clip(((1.0 - uv[:, 1]) * th).astype(int), 0, th - 1)
-        colour = mesh.texture[row, col].astype(np.float32)
-    else:
-        colour = np.full((len(ids), 3), 200.0, dtype=np.float32)
-    image[found] = np.clip(colour * (0.35 + 0.65 * facing)[:, None], 0, 255).astype(np.uint8)
-    return image.reshape(height, width, 3)
+def pick_frames(frames: list[int], views: int, highlight: list[int] = ()) -> list[int]:
+    """``views`` frames spread over ``frames``, one of them the first of ``highlight`` if any."""
+    picks = [frames[i] for i in np.linspace(0, len(frames) - 1, min(views, len(frames))).round().astype(int)]
+    picks = sorted(set(picks))
+    extra = [f for f in highlight if f in frames and f not in picks][:1]
+    if extra:
+        picks = sorted((picks[:-1] if len(picks) >= views else picks) + extra)
+    return picks
 
 
 def write_contact_sheet(
     folder: str | Path, highlight: list[int] = (), views: int = 6, height: int = 384
 ) -> Path:
-    """Render ``views`` frames spread over the capture (and the first of ``highlight``, e.g. a broken
-    frame) side by side into ``folder/contact_sheet.png``; returns its path."""
+    """Render ``views`` frames of the capture in ``folder`` (including the first of ``highlight``, e.g. a
+    broken frame) side by side into ``folder/contact_sheet.png``; returns its path."""
     import cv2
 
     capture = read_capture(folder)
-    frames = capture.frames
-    chosen = sorted(
-        set(np.linspace(0, len(frames) - 1, min(views, len(frames))).round().astype(int).tolist())
-    )
-    picks = [frames[i] for i in chosen]
-    if highlight and highlight[0] in frames and highlight[0] not in picks:
-        picks = sorted(picks[:-1] + [highlight[0]]) if len(picks) >= views else sorted(picks + [highlight[0]])
+    picks = pick_frames(capture.frames, views, highlight)
+    meshes = [load_scan(capture.scans[f]) for f in picks]
+    everything = np.concatenate([m.vertices[np.unique(m.faces)] for m in meshes])
+    up = {"anny": "z"}.get(capture.body_model, "y")
+    camera = framing_camera(everything, up_axis=up, width=int(height * 0.55), height=height)
     tiles = []
-    for frame in picks:
-        mesh = load_scan(capture.scans[frame])
-        tile = np.ascontiguousarray(render_front(mesh, height))
+    for frame, mesh in zip(picks, meshes, strict=True):
+        tile = np.ascontiguousarray(render(mesh, camera, background=235))
         label = f"{frame:06d}" + (" broken" if frame in capture.broken_frames else "")
         cv2.putText(tile, label, (6, height - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (40, 40, 40), 1, cv2.LINE_AA)
         tiles.append(tile)
     path = Path(folder) / "contact_sheet.png"
-    write_png(path, np.concatenate(tiles, axis=1))
+    write_png(path, contact_sheet(tiles, columns=len(tiles)))
     return path

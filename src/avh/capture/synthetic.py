@@ -13,9 +13,10 @@ its closest point on the dense surface (found once), each atlas texel to its mat
 frame re-poses the vertices, adds sub-millimetre noise and re-evaluates only the colour. A few broken
 frames lose the geometry beyond a vertical plane (the performer leaving the capture volume).
 
-Ground truth per frame and texel of the body's UV layout at ``gt_res``: the point where the true body's
-normal line at the texel (interpolated vertex normal of the welded, posed skin mesh) first meets the
-dense surface, in the posed root frame, and that point's colour.
+Ground truth per frame and texel of the body's UV layout at ``gt_res``: of the points where the true
+body's normal line at the texel (interpolated vertex normal of the welded, posed skin mesh) meets the
+dense surface, the one nearest the body (either side, within ``MAX_REACH``), in the posed root frame,
+and that point's colour. Texels where the line meets nothing are NaN in position, black in colour.
 """
 
 from __future__ import annotations
@@ -49,9 +50,10 @@ from avh.capture.layout import CAPTURE_FILE, FORMAT, VERSION, FrameFit, frame_na
 from avh.capture.motion_synth import FPS, SynthMotion, synthesize_motion
 from avh.capture.scan_io import obj_faces_text, obj_uv_text, write_obj
 from avh.capture.subdivide import subdivide
-from avh.capture.uv_raster import rasterize_uv
 from avh.errors import AvhError
+from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import vertex_normals
+from avh.geometry.uv import rasterize_uv, texel_map
 from avh.storage import read_json, write_exr, write_json, write_png
 
 log = logging.getLogger("avh")
@@ -160,54 +162,36 @@ def _barycentric_matrix(corners: np.ndarray, bary: np.ndarray, n: int) -> scipy.
     )
 
 
-def _scene(vertices: np.ndarray, faces: np.ndarray):
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor.from_numpy(np.ascontiguousarray(vertices, dtype=np.float32)),
-        o3d.core.Tensor.from_numpy(np.ascontiguousarray(faces, dtype=np.uint32)),
-    )
-    return scene
-
-
 class GroundTruth:
     """The body's UV layout at ``resolution`` and the per-frame truth maps."""
 
     def __init__(self, performer: Performer, resolution: int) -> None:
         body = performer.body
-        raster = rasterize_uv(body.uv, body.uv_faces, resolution, body.valid_faces)
+        texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, resolution, body.valid_faces)
         self.performer = performer
         self.resolution = resolution
-        self.valid = raster.mask
-        texels = np.flatnonzero(self.valid)
-        self.texels = texels
-        corners = body.faces[raster.face.ravel()[texels]]
-        self.interp = _barycentric_matrix(corners, raster.bary.reshape(-1, 3)[texels], body.n_vertices)
+        self.valid = texels.valid
+        self.texels = texels.texels
+        self.interp = texels.matrix
 
     def maps(self, truth: TruthFrame) -> tuple[np.ndarray, np.ndarray]:
         """(R, R, 3) float32 position (NaN where none) and (R, R, 3) uint8 texture."""
-        import open3d as o3d
-
         perf = self.performer
         points = np.asarray(self.interp @ truth.body_vertices, dtype=np.float32)
         normals = np.asarray(self.interp @ truth.body_normals, dtype=np.float32)
         normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-        scene = _scene(truth.cloth, perf.dense_faces)
-        casts = []
-        for sign in (1.0, -1.0):  # from just behind the body point, so a surface through it is found
-            rays = np.concatenate([points - sign * RAY_START * normals, sign * normals], axis=1)
-            casts.append(scene.cast_rays(o3d.core.Tensor.from_numpy(rays)))
-        offset_out = casts[0]["t_hit"].numpy() - RAY_START  # signed offsets along the normal
-        offset_in = RAY_START - casts[1]["t_hit"].numpy()
+        engine = RayEngine(truth.cloth, perf.dense_faces)
+        # From just behind the body point in each direction, so that a surface through it is found.
+        out = engine.cast(points - RAY_START * normals, normals)
+        back = engine.cast(points + RAY_START * normals, -normals)
+        offset_out = out.t - RAY_START  # signed offsets along the normal
+        offset_in = RAY_START - back.t
         inward = np.abs(offset_in) < np.abs(offset_out)
         offset = np.where(inward, offset_in, offset_out)
         hit = np.abs(offset) < MAX_REACH
-        ids = np.where(inward, casts[1]["primitive_ids"].numpy(), casts[0]["primitive_ids"].numpy())
-        ab = np.where(inward[:, None], casts[1]["primitive_uvs"].numpy(), casts[0]["primitive_uvs"].numpy())
-        ids, ab = ids[hit].astype(np.int64), ab[hit]
-        bary = np.stack([1.0 - ab[:, 0] - ab[:, 1], ab[:, 0], ab[:, 1]], axis=1)
-        weights = _barycentric_matrix(perf.dense_faces[ids], bary, len(perf.dense_rest))
+        faces = np.where(inward, back.face, out.face)[hit]
+        bary = np.where(inward[:, None], back.bary, out.bary)[hit]
+        weights = _barycentric_matrix(perf.dense_faces[faces], bary, len(perf.dense_rest))
         found = points[hit] + offset[hit, None] * normals[hit]
         r = self.resolution
         position = np.full((r * r, 3), np.nan, dtype=np.float32)
@@ -263,10 +247,8 @@ def remesh(
     vertices, faces = vertices[used], remap[faces]
     timings["decimate"] = time.perf_counter() - start
     start = time.perf_counter()
-    closest = _scene(cloth, dense_faces).compute_closest_points(o3d.core.Tensor.from_numpy(vertices))
-    ab = closest["primitive_uvs"].numpy()
-    bary = np.stack([1.0 - ab[:, 0] - ab[:, 1], ab[:, 0], ab[:, 1]], axis=1).astype(np.float32)
-    attach_faces = closest["primitive_ids"].numpy().astype(np.int64)
+    closest = RayEngine(cloth, dense_faces).closest(vertices)
+    attach_faces, bary = closest.face, closest.bary
     timings["attach"] = time.perf_counter() - start
     start = time.perf_counter()
     atlas = xatlas.Atlas()
@@ -314,17 +296,18 @@ def segment_maps(performer: Performer, mesh: Remesh, atlas_res: int) -> Segment:
     start = time.perf_counter()
     n_dense = len(performer.dense_rest)
     attach = _barycentric_matrix(performer.dense_faces[mesh.attach_faces], mesh.attach_bary, n_dense)
-    raster = rasterize_uv(mesh.uv, mesh.uv_faces, atlas_res)
-    covered = np.flatnonzero(raster.mask)
-    texel_corners = mesh.faces[raster.face.ravel()[covered]]
-    texel_scan = _barycentric_matrix(texel_corners, raster.bary.reshape(-1, 3)[covered], attach.shape[0])
+    face, bary = rasterize_uv(mesh.uv, mesh.uv_faces, atlas_res)
+    mask = face >= 0
+    covered = np.flatnonzero(mask)
+    texel_corners = mesh.faces[face.ravel()[covered]]
+    texel_scan = _barycentric_matrix(texel_corners, bary.reshape(-1, 3)[covered], attach.shape[0])
     texel_weights = (texel_scan @ attach).tocsr()
     base = performer.colour(texel_weights, None).astype(np.float32)
     texel_shade = np.asarray(texel_weights @ performer.fields.fold_shade, dtype=np.float32)
-    nearest = scipy.ndimage.distance_transform_edt(~raster.mask, return_distances=False, return_indices=True)
-    position = np.full(raster.mask.size, -1, dtype=np.int64)
+    nearest = scipy.ndimage.distance_transform_edt(~mask, return_distances=False, return_indices=True)
+    position = np.full(mask.size, -1, dtype=np.int64)
     position[covered] = np.arange(len(covered))
-    fill = position[np.ravel_multi_index(tuple(nearest), raster.mask.shape).ravel()]
+    fill = position[np.ravel_multi_index(tuple(nearest), mask.shape).ravel()]
     folded = np.flatnonzero(texel_shade.any(axis=1)[fill])
     mesh.timings["atlas_maps"] = time.perf_counter() - start
     unshaded = _to_uint8(base)[fill].reshape(atlas_res, atlas_res, 3)

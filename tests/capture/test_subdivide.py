@@ -1,9 +1,8 @@
-"""Midpoint subdivision and UV rasterisation against hand-computed cases."""
+"""Midpoint subdivision against hand-computed cases."""
 
 import numpy as np
 
 from avh.capture.subdivide import midpoint_subdivision, subdivide
-from avh.capture.uv_raster import rasterize_uv, texel_uv
 from avh.geometry.mesh import face_normals
 
 
@@ -29,16 +28,3 @@ def test_midpoint_subdivision_of_a_triangle():
     matrix, faces = subdivide(np.array([[0, 1, 2]]), 4, 2)
     assert faces.shape == (16, 3) and matrix.shape == (15, 4)
     np.testing.assert_allclose(np.asarray(matrix.sum(axis=1)).ravel(), 1.0)
-
-
-def test_uv_raster_of_half_the_square():
-    uv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], dtype=np.float32)
-    raster = rasterize_uv(uv, np.array([[0, 1, 2], [1, 3, 2]]), 8, face_mask=np.array([True, False]))
-    centres = texel_uv(8)
-    inside = centres.sum(axis=2) < 1 - 1e-6
-    outside = centres.sum(axis=2) > 1 + 1e-6  # centres on the diagonal edge may go either way
-    assert raster.mask[inside].all() and not raster.mask[outside].any()
-    assert (raster.face[inside] == 0).all()
-    back = np.einsum("ijk,kc->ijc", raster.bary, uv[[0, 1, 2]])
-    np.testing.assert_allclose(back[inside], centres[inside], atol=1e-5)
-    assert centres[0, 0, 1] > centres[-1, 0, 1]  # row 0 is the top (v near 1)
