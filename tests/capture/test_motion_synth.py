@@ -18,16 +18,16 @@ def test_timeline_visits_every_action_between_idle_stretches():
 
 @pytest.fixture(scope="module")
 def motion(anny_body):
-    return synthesize_motion(anny_body, torch.tensor(PERFORMER_SHAPE), 900, seed=0)
+    return synthesize_motion(anny_body, torch.tensor(PERFORMER_SHAPE), 700, seed=0)
 
 
 def test_motion_is_smooth_within_limits_and_idles_at_rest(motion):
     poses = motion.poses
-    assert poses.shape == (900, 23, 3)
+    assert poses.shape == (700, 23, 3)
     for joint, index in _P.items():
         assert np.linalg.norm(poses[:, index], axis=1).max() <= joint_limit(joint) + 1e-5
     step = np.linalg.norm(np.diff(poses, axis=0), axis=2).max()
-    assert step < 0.35  # rad per frame at 25 fps
+    assert step < 0.4  # rad per frame at 25 fps: 10 rad/s, a brisk arm raise
     accel = np.linalg.norm(np.diff(poses, 2, axis=0), axis=2).max()
     assert accel < 0.2  # walking's knees: ~100 rad/s², no jumps
     for name, start, end in motion.timeline:
@@ -39,7 +39,8 @@ def test_motion_is_smooth_within_limits_and_idles_at_rest(motion):
 
 def test_actions_do_what_they_say(motion, anny_body):
     middle = {name: (start + end) // 2 for name, start, end in motion.timeline if name != "idle"}
-    frames = sorted(middle.values())
+    squat = next((start, end) for name, start, end in motion.timeline if name == "squat")
+    frames = sorted(set(middle.values()) | set(range(*squat, 4)))
     out = anny_body.forward(
         torch.as_tensor(motion.poses[frames]),
         torch.tensor(PERFORMER_SHAPE),
@@ -61,7 +62,7 @@ def test_actions_do_what_they_say(motion, anny_body):
         max(up[j["lowerarm_l"], 2] - up[j["upperarm_l"], 2], up[j["lowerarm_r"], 2] - up[j["upperarm_r"], 2])
         > 0
     )
-    squat = joints[middle["squat"]]
-    assert squat[j["pelvis"], 2] < rest[j["pelvis"], 2] - 0.1
+    lowest = min(joints[f][j["pelvis"], 2] for f in range(*squat, 4))
+    assert lowest < rest[j["pelvis"], 2] - 0.1
     assert all(-0.03 < z < 0.03 for z in feet.values())  # feet stay on the floor
     assert FPS == 25

@@ -156,3 +156,10 @@ def test_motion_file_is_retargeted(tmp_path, anny_body):
         true = read_fit(out / "ground_truth" / "fits" / f"{frame_name(f)}.json")
         np.testing.assert_allclose(true.pose, expected.poses[source], atol=1e-6)
     assert read_json(out / "ground_truth" / "ground_truth.json")["timeline"][0][0].startswith("motion")
+
+
+def test_contact_sheet_picks_preferred_frames_then_spreads():
+    from avh.capture.contact_sheet import pick_frames
+
+    assert pick_frames(list(range(100)), 4, [50, 7, 7, 500]) == [0, 7, 33, 50]
+    assert pick_frames(list(range(3)), 6) == [0, 1, 2]

@@ -13,25 +13,25 @@ from avh.render.raycast import contact_sheet, framing_camera, render
 from avh.storage import write_png
 
 
-def pick_frames(frames: list[int], views: int, highlight: list[int] = ()) -> list[int]:
-    """``views`` frames spread over ``frames``, one of them the first of ``highlight`` if any."""
-    picks = [frames[i] for i in np.linspace(0, len(frames) - 1, min(views, len(frames))).round().astype(int)]
-    picks = sorted(set(picks))
-    extra = [f for f in highlight if f in frames and f not in picks][:1]
-    if extra:
-        picks = sorted((picks[:-1] if len(picks) >= views else picks) + extra)
-    return picks
+def pick_frames(frames: list[int], views: int, preferred: list[int] = ()) -> list[int]:
+    """``views`` frames: the ``preferred`` ones that exist first, then frames spread over the capture."""
+    picks = [f for f in dict.fromkeys(preferred) if f in frames][:views]
+    for i in np.linspace(0, len(frames) - 1, views).round().astype(int):
+        if len(picks) < views and frames[i] not in picks:
+            picks.append(frames[i])
+    return sorted(picks)
 
 
 def write_contact_sheet(
-    folder: str | Path, highlight: list[int] = (), views: int = 6, height: int = 384
+    folder: str | Path, preferred: list[int] = (), views: int = 6, height: int = 384
 ) -> Path:
-    """Render ``views`` frames of the capture in ``folder`` (including the first of ``highlight``, e.g. a
-    broken frame) side by side into ``folder/contact_sheet.png``; returns its path."""
+    """Render ``views`` frames of the capture in ``folder`` (``preferred`` ones first, e.g. a broken
+    frame and the middle of each action) side by side into ``folder/contact_sheet.png``; returns its
+    path."""
     import cv2
 
     capture = read_capture(folder)
-    picks = pick_frames(capture.frames, views, highlight)
+    picks = pick_frames(capture.frames, views, preferred)
     meshes = [load_scan(capture.scans[f]) for f in picks]
     everything = np.concatenate([m.vertices[np.unique(m.faces)] for m in meshes])
     up = {"anny": "z"}.get(capture.body_model, "y")

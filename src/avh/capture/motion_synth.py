@@ -139,7 +139,7 @@ def _grab(s, t, rng, rig):
 
 def _walk(s, t, rng, rig):
     e = _envelope(s, 0.15)
-    phase = 2 * np.pi * t / rng.uniform(1.0, 1.3)
+    phase = 2 * np.pi * t / rng.uniform(1.1, 1.4)
     left, right = np.maximum(np.sin(phase), 0.0) ** 2, np.maximum(-np.sin(phase), 0.0) ** 2
     swing = np.sin(phase) * e
     out = {}
@@ -190,7 +190,7 @@ def plan_timeline(frames: int, rng: np.random.Generator) -> list[tuple[str, int,
     timeline, frame = [], 0
     order: list[str] = []
     while frame < frames:
-        idle = int(rng.uniform(0.6, 2.5) * FPS) if timeline else int(rng.uniform(0.5, 1.0) * FPS)
+        idle = int(rng.uniform(0.5, 1.5) * FPS) if timeline else int(rng.uniform(0.5, 1.0) * FPS)
         timeline.append(("idle", frame, frame + idle))
         frame += idle
         if frame >= frames:
@@ -198,7 +198,7 @@ def plan_timeline(frames: int, rng: np.random.Generator) -> list[tuple[str, int,
         if not order:
             order = list(rng.permutation(ACTIONS))
         action = order.pop()
-        length = int(rng.uniform(2.5, 4.0) * FPS)
+        length = int(rng.uniform(2.0, 3.2) * FPS)
         timeline.append((action, frame, frame + length))
         frame += length
     return timeline

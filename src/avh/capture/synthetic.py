@@ -530,7 +530,8 @@ def synthesize_capture(config: SynthConfig, body: AnnyBody | None = None) -> dic
         from avh.capture.contact_sheet import write_contact_sheet
 
         step = time.perf_counter()
-        write_contact_sheet(out, sorted(plan.broken))
+        actions = [(start + end) // 2 for name, start, end in plan.motion.timeline if name != "idle"]
+        write_contact_sheet(out, sorted(plan.broken)[:1] + actions)
         timings["contact_sheet"] = time.perf_counter() - step
     timings["total"] = time.perf_counter() - start
     return timings
