@@ -161,5 +161,6 @@ def test_motion_file_is_retargeted(tmp_path, anny_body):
 def test_contact_sheet_picks_preferred_frames_then_spreads():
     from avh.capture.contact_sheet import pick_frames
 
-    assert pick_frames(list(range(100)), 4, [50, 7, 7, 500]) == [0, 7, 33, 50]
+    picks = pick_frames(list(range(100)), 4, [50, 7, 7, 500])
+    assert len(picks) == 4 and {7, 50} <= set(picks) and min(np.diff(picks)) >= 10
     assert pick_frames(list(range(3)), 6) == [0, 1, 2]

@@ -14,11 +14,16 @@ from avh.storage import write_png
 
 
 def pick_frames(frames: list[int], views: int, preferred: list[int] = ()) -> list[int]:
-    """``views`` frames: the ``preferred`` ones that exist first, then frames spread over the capture."""
+    """``views`` frames: the ``preferred`` ones that exist first, then, one at a time, the frame
+    farthest from all picked so far."""
     picks = [f for f in dict.fromkeys(preferred) if f in frames][:views]
-    for i in np.linspace(0, len(frames) - 1, views).round().astype(int):
-        if len(picks) < views and frames[i] not in picks:
-            picks.append(frames[i])
+    candidates = np.asarray(frames)
+    while len(picks) < min(views, len(frames)):
+        if not picks:
+            picks.append(frames[0])
+            continue
+        distance = np.abs(candidates[:, None] - np.asarray(picks)[None]).min(axis=1)
+        picks.append(int(candidates[distance.argmax()]))
     return sorted(picks)
 
 

@@ -531,6 +531,7 @@ def synthesize_capture(config: SynthConfig, body: AnnyBody | None = None) -> dic
 
         step = time.perf_counter()
         actions = [(start + end) // 2 for name, start, end in plan.motion.timeline if name != "idle"]
+        actions = [f + 2 if f in plan.broken else f for f in actions]  # show actions whole
         write_contact_sheet(out, sorted(plan.broken)[:1] + actions)
         timings["contact_sheet"] = time.perf_counter() - step
     timings["total"] = time.perf_counter() - start
