@@ -1,6 +1,6 @@
 """Speed of ``avh capture synth`` at its default settings: seconds per frame, amortised over a capture.
 
-    PYTHONPATH=src python benchmarks/synth_bench.py [--frames 250] [--serial] [--keep DIR]
+    PYTHONPATH=src python benchmarks/synth_bench.py [--frames 250] [--parallel] [--keep DIR]
 
 Writes into a temporary folder (deleted afterwards unless ``--keep``) and prints the stage timings,
 wall-clock and CPU seconds (this process and its worker). The target (issue 3)
@@ -21,13 +21,13 @@ from avh.capture.synthetic import SynthConfig, synthesize_capture
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=250, help="frames (250, the CLI's default)")
-    parser.add_argument("--serial", action="store_true", help="remesh inline, not in a worker process")
+    parser.add_argument("--parallel", action="store_true", help="remesh in a worker process")
     parser.add_argument("--keep", type=Path, help="write the capture here and keep it")
     args = parser.parse_args()
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         out = args.keep or Path(tmp) / "capture"
-        config = SynthConfig(out=out, frames=args.frames, parallel=not args.serial)
+        config = SynthConfig(out=out, frames=args.frames, parallel=args.parallel)
         start, cpu = time.perf_counter(), os.times()
         timings = synthesize_capture(config)
         wall = time.perf_counter() - start
@@ -35,7 +35,7 @@ def main() -> None:
         kinds = ("user", "system", "children_user", "children_system")
         cpu = sum(getattr(end, k) - getattr(cpu, k) for k in kinds)
         size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
-    print(f"frames {args.frames}, {'serial' if args.serial else 'remeshing in a worker'}: {wall:.1f} s, "
+    print(f"frames {args.frames}, {'remeshing in a worker' if args.parallel else 'inline'}: {wall:.1f} s, "
           f"{wall / args.frames:.2f} s/frame amortised ({cpu / args.frames:.2f} CPU s/frame), "
           f"{size / args.frames / 1e6:.1f} MB/frame; "
           f"load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after")  # fmt: skip

@@ -151,13 +151,16 @@ def capture_synth(
     subdivision: Annotated[int, typer.Option(help="subdivisions of the body mesh for the true surface")] = 1,
     broken_every: Annotated[int, typer.Option(help="about one broken frame per this many frames")] = 60,
     contact_sheet: Annotated[bool, typer.Option(help="render contact_sheet.png")] = True,
+    parallel: Annotated[bool, typer.Option(help="remesh the next segment in a worker process")] = False,
 ) -> None:
     """Write the synthetic performer: scans, fits and ground truth in the capture folder layout."""
     from avh.capture.synthetic import SynthConfig, synthesize_capture
 
-    config = SynthConfig(out=out, frames=frames, seed=seed, motion=motion, gt_res=gt_res, atlas_res=atlas_res,
-                         triangles=triangles, segment_length=segment_length, subdivision=subdivision,
-                         broken_every=broken_every, contact_sheet=contact_sheet)  # fmt: skip
+    config = SynthConfig(
+        out=out, frames=frames, seed=seed, motion=motion, gt_res=gt_res, atlas_res=atlas_res,
+        triangles=triangles, segment_length=segment_length, subdivision=subdivision,
+        broken_every=broken_every, contact_sheet=contact_sheet, parallel=parallel,
+    )  # fmt: skip
     timings = synthesize_capture(config)
     typer.echo(f"wrote {out} in {timings['total']:.1f} s")
 

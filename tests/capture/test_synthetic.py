@@ -47,10 +47,10 @@ def test_cli_same_seed_same_capture_and_resume(tiny_capture, tiny_settings, tmp_
     TINY = tiny_settings
     root, _ = tiny_capture
     out = tmp_path / "again"
-    args = ["capture", "synth", "--out", str(out)]
+    args = ["capture", "synth", "--out", str(out), "--parallel"]
     for key, value in TINY.items():
         args += [f"--{key.replace('_', '-')}", str(value)]
-    result = CliRunner().invoke(app, args)  # the CLI remeshes in a worker process
+    result = CliRunner().invoke(app, args)  # remeshing in a worker process gives the same capture
     assert result.exit_code == 0, result.output
     assert _files(out) == _files(root)
     _, mismatch, errors = filecmp.cmpfiles(root, out, [str(p) for p in _files(root)], shallow=False)

@@ -98,8 +98,9 @@ class SynthConfig:
     """About one broken frame per this many frames (at least one in a capture of 4 frames or more)."""
     contact_sheet: bool = True
     """Render ``contact_sheet.png`` of a few frames at the end."""
-    parallel: bool = True
-    """Remesh the next segment in a worker process while this one's frames are written."""
+    parallel: bool = False
+    """Remesh the next segment in a worker process while this one's frames are written (a gain only
+    with a spare core: on the shared 2-core dev machine inline was as fast, benchmarks/RESULTS.md)."""
 
     def settings(self) -> dict:
         """What determines the capture's content (a resumed run must match it)."""
@@ -466,7 +467,8 @@ def synthesize_capture(config: SynthConfig, body: AnnyBody | None = None) -> dic
     _check_resume(out, config)
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    body = body or AnnyBody()
+    if body is None:
+        body = AnnyBody()
     performer = Performer(body, config.subdivision)
     plan = plan_capture(body, performer, config)
     n = len(plan.truth_fits)
