@@ -47,10 +47,10 @@ def test_cli_same_seed_same_capture_and_resume(tiny_capture, tiny_settings, tmp_
     TINY = tiny_settings
     root, _ = tiny_capture
     out = tmp_path / "again"
-    args = ["capture", "synth", "--out", str(out)]
+    args = ["capture", "synth", "--out", str(out), "--parallel"]
     for key, value in TINY.items():
         args += [f"--{key.replace('_', '-')}", str(value)]
-    result = CliRunner().invoke(app, args)  # the CLI remeshes in a worker process
+    result = CliRunner().invoke(app, args)  # remeshing in a worker process gives the same capture
     assert result.exit_code == 0, result.output
     assert _files(out) == _files(root)
     _, mismatch, errors = filecmp.cmpfiles(root, out, [str(p) for p in _files(root)], shallow=False)
@@ -156,3 +156,11 @@ def test_motion_file_is_retargeted(tmp_path, anny_body):
         true = read_fit(out / "ground_truth" / "fits" / f"{frame_name(f)}.json")
         np.testing.assert_allclose(true.pose, expected.poses[source], atol=1e-6)
     assert read_json(out / "ground_truth" / "ground_truth.json")["timeline"][0][0].startswith("motion")
+
+
+def test_contact_sheet_picks_preferred_frames_then_spreads():
+    from avh.capture.contact_sheet import pick_frames
+
+    picks = pick_frames(list(range(100)), 4, [50, 7, 7, 500])
+    assert len(picks) == 4 and {7, 50} <= set(picks) and min(np.diff(picks)) >= 10
+    assert pick_frames(list(range(3)), 6) == [0, 1, 2]

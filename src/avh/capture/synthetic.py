@@ -3,8 +3,8 @@
 An :class:`~avh.body.anny.AnnyBody` with a non-default phenotype wears clothes that deform with the
 pose (:mod:`avh.capture.clothing`), coloured by a procedural texture (:mod:`avh.capture.appearance`),
 and moves through everyday actions (:mod:`avh.capture.motion_synth`) or a given SMPL motion. The
-clothed surface is the body's skin surface, midpoint-subdivided (``subdivision`` levels: 427 k
-triangles at 2) and moved by the cloth model: the *dense surface*, which is the truth.
+clothed surface is the body's skin surface, midpoint-subdivided (``subdivision`` levels: 107 k
+triangles at 1, 427 k at 2) and moved by the cloth model: the *dense surface*, which is the truth.
 
 Scans are made as volumetric video makes them: every ``segment_length`` frames the dense surface of the
 segment's first frame is remeshed (Open3D quadric decimation to ``triangles``), given small holes, a new
@@ -13,9 +13,10 @@ its closest point on the dense surface (found once), each atlas texel to its mat
 frame re-poses the vertices, adds sub-millimetre noise and re-evaluates only the colour. A few broken
 frames lose the geometry beyond a vertical plane (the performer leaving the capture volume).
 
-Ground truth per frame and texel of the body's UV layout at ``gt_res``: the point where the true body's
-normal line at the texel (interpolated vertex normal of the welded, posed skin mesh) first meets the
-dense surface, in the posed root frame, and that point's colour.
+Ground truth per frame and texel of the body's UV layout at ``gt_res``: of the points where the true
+body's normal line at the texel (interpolated vertex normal of the welded, posed skin mesh) meets the
+dense surface, the one nearest the body (either side, within ``MAX_REACH``), in the posed root frame,
+and that point's colour. Texels where the line meets nothing are NaN in position, black in colour.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -49,9 +50,10 @@ from avh.capture.layout import CAPTURE_FILE, FORMAT, VERSION, FrameFit, frame_na
 from avh.capture.motion_synth import FPS, SynthMotion, synthesize_motion
 from avh.capture.scan_io import obj_faces_text, obj_uv_text, write_obj
 from avh.capture.subdivide import subdivide
-from avh.capture.uv_raster import rasterize_uv
 from avh.errors import AvhError
+from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import vertex_normals
+from avh.geometry.uv import rasterize_uv, texel_map
 from avh.storage import read_json, write_exr, write_json, write_png
 
 log = logging.getLogger("avh")
@@ -87,18 +89,20 @@ class SynthConfig:
     """Resolution of the ground-truth maps."""
     atlas_res: int = 2048
     """Resolution of each scan's texture atlas."""
-    triangles: int = 70_000
+    triangles: int = 60_000
     """Triangles of each segment's scan mesh (before holes)."""
     segment_length: int = 25
     """Frames per topology segment."""
-    subdivision: int = 2
-    """Midpoint subdivisions of the body's skin mesh that make the dense (true) surface."""
+    subdivision: int = 1
+    """Midpoint subdivisions of the body's skin mesh that make the dense (true) surface: 1 gives 107 k
+    triangles, 2 gives 427 k (a finer truth, ~2× the time per frame)."""
     broken_every: int = 60
     """About one broken frame per this many frames (at least one in a capture of 4 frames or more)."""
     contact_sheet: bool = True
     """Render ``contact_sheet.png`` of a few frames at the end."""
-    parallel: bool = True
-    """Remesh the next segment in a worker process while this one's frames are written."""
+    parallel: bool = False
+    """Remesh the next segment in a worker process while this one's frames are written (a gain only
+    with a spare core: on the shared 2-core dev machine inline was as fast, benchmarks/RESULTS.md)."""
 
     def settings(self) -> dict:
         """What determines the capture's content (a resumed run must match it)."""
@@ -161,54 +165,36 @@ def _barycentric_matrix(corners: np.ndarray, bary: np.ndarray, n: int) -> scipy.
     )
 
 
-def _scene(vertices: np.ndarray, faces: np.ndarray):
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor.from_numpy(np.ascontiguousarray(vertices, dtype=np.float32)),
-        o3d.core.Tensor.from_numpy(np.ascontiguousarray(faces, dtype=np.uint32)),
-    )
-    return scene
-
-
 class GroundTruth:
     """The body's UV layout at ``resolution`` and the per-frame truth maps."""
 
     def __init__(self, performer: Performer, resolution: int) -> None:
         body = performer.body
-        raster = rasterize_uv(body.uv, body.uv_faces, resolution, body.valid_faces)
+        texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, resolution, body.valid_faces)
         self.performer = performer
         self.resolution = resolution
-        self.valid = raster.mask
-        texels = np.flatnonzero(self.valid)
-        self.texels = texels
-        corners = body.faces[raster.face.ravel()[texels]]
-        self.interp = _barycentric_matrix(corners, raster.bary.reshape(-1, 3)[texels], body.n_vertices)
+        self.valid = texels.valid
+        self.texels = texels.texels
+        self.interp = texels.matrix
 
     def maps(self, truth: TruthFrame) -> tuple[np.ndarray, np.ndarray]:
         """(R, R, 3) float32 position (NaN where none) and (R, R, 3) uint8 texture."""
-        import open3d as o3d
-
         perf = self.performer
         points = np.asarray(self.interp @ truth.body_vertices, dtype=np.float32)
         normals = np.asarray(self.interp @ truth.body_normals, dtype=np.float32)
         normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-        scene = _scene(truth.cloth, perf.dense_faces)
-        casts = []
-        for sign in (1.0, -1.0):  # from just behind the body point, so a surface through it is found
-            rays = np.concatenate([points - sign * RAY_START * normals, sign * normals], axis=1)
-            casts.append(scene.cast_rays(o3d.core.Tensor.from_numpy(rays)))
-        offset_out = casts[0]["t_hit"].numpy() - RAY_START  # signed offsets along the normal
-        offset_in = RAY_START - casts[1]["t_hit"].numpy()
+        engine = RayEngine(truth.cloth, perf.dense_faces)
+        # From just behind the body point in each direction, so that a surface through it is found.
+        out = engine.cast(points - RAY_START * normals, normals)
+        back = engine.cast(points + RAY_START * normals, -normals)
+        offset_out = out.t - RAY_START  # signed offsets along the normal
+        offset_in = RAY_START - back.t
         inward = np.abs(offset_in) < np.abs(offset_out)
         offset = np.where(inward, offset_in, offset_out)
         hit = np.abs(offset) < MAX_REACH
-        ids = np.where(inward, casts[1]["primitive_ids"].numpy(), casts[0]["primitive_ids"].numpy())
-        ab = np.where(inward[:, None], casts[1]["primitive_uvs"].numpy(), casts[0]["primitive_uvs"].numpy())
-        ids, ab = ids[hit].astype(np.int64), ab[hit]
-        bary = np.stack([1.0 - ab[:, 0] - ab[:, 1], ab[:, 0], ab[:, 1]], axis=1)
-        weights = _barycentric_matrix(perf.dense_faces[ids], bary, len(perf.dense_rest))
+        faces = np.where(inward, back.face, out.face)[hit]
+        bary = np.where(inward[:, None], back.bary, out.bary)[hit]
+        weights = _barycentric_matrix(perf.dense_faces[faces], bary, len(perf.dense_rest))
         found = points[hit] + offset[hit, None] * normals[hit]
         r = self.resolution
         position = np.full((r * r, 3), np.nan, dtype=np.float32)
@@ -243,8 +229,9 @@ def remesh(
     cloth: np.ndarray, dense_faces: np.ndarray, triangles: int, atlas_res: int, seed: list[int]
 ) -> Remesh:
     """Remesh a dense surface as a scan: quadric decimation to ``triangles``, a few small holes, an
-    xatlas atlas (``max_chart_area`` 0.02) packed for ``atlas_res``, and each remaining vertex attached
-    to its closest point on the dense surface. Pure, so that it can run in a worker process."""
+    xatlas atlas (``max_chart_area`` 0.02, ``max_boundary_length`` 0.5 m) packed for ``atlas_res``, and
+    each remaining vertex attached to its closest point on the dense surface. Pure, so that it can run
+    in a worker process."""
     import open3d as o3d
     import xatlas
 
@@ -263,16 +250,15 @@ def remesh(
     vertices, faces = vertices[used], remap[faces]
     timings["decimate"] = time.perf_counter() - start
     start = time.perf_counter()
-    closest = _scene(cloth, dense_faces).compute_closest_points(o3d.core.Tensor.from_numpy(vertices))
-    ab = closest["primitive_uvs"].numpy()
-    bary = np.stack([1.0 - ab[:, 0] - ab[:, 1], ab[:, 0], ab[:, 1]], axis=1).astype(np.float32)
-    attach_faces = closest["primitive_ids"].numpy().astype(np.int64)
+    closest = RayEngine(cloth, dense_faces).closest(vertices)
+    attach_faces, bary = closest.face, closest.bary
     timings["attach"] = time.perf_counter() - start
     start = time.perf_counter()
     atlas = xatlas.Atlas()
     atlas.add_mesh(vertices, faces.astype(np.uint32))
     chart_options = xatlas.ChartOptions()
     chart_options.max_chart_area = 0.02
+    chart_options.max_boundary_length = 0.5  # metres: shorter chart borders unwrap 1.6× faster
     pack_options = xatlas.PackOptions()
     pack_options.resolution = atlas_res
     pack_options.padding = 2
@@ -313,17 +299,18 @@ def segment_maps(performer: Performer, mesh: Remesh, atlas_res: int) -> Segment:
     start = time.perf_counter()
     n_dense = len(performer.dense_rest)
     attach = _barycentric_matrix(performer.dense_faces[mesh.attach_faces], mesh.attach_bary, n_dense)
-    raster = rasterize_uv(mesh.uv, mesh.uv_faces, atlas_res)
-    covered = np.flatnonzero(raster.mask)
-    texel_corners = mesh.faces[raster.face.ravel()[covered]]
-    texel_scan = _barycentric_matrix(texel_corners, raster.bary.reshape(-1, 3)[covered], attach.shape[0])
+    face, bary = rasterize_uv(mesh.uv, mesh.uv_faces, atlas_res)
+    mask = face >= 0
+    covered = np.flatnonzero(mask)
+    texel_corners = mesh.faces[face.ravel()[covered]]
+    texel_scan = _barycentric_matrix(texel_corners, bary.reshape(-1, 3)[covered], attach.shape[0])
     texel_weights = (texel_scan @ attach).tocsr()
     base = performer.colour(texel_weights, None).astype(np.float32)
     texel_shade = np.asarray(texel_weights @ performer.fields.fold_shade, dtype=np.float32)
-    nearest = scipy.ndimage.distance_transform_edt(~raster.mask, return_distances=False, return_indices=True)
-    position = np.full(raster.mask.size, -1, dtype=np.int64)
+    nearest = scipy.ndimage.distance_transform_edt(~mask, return_distances=False, return_indices=True)
+    position = np.full(mask.size, -1, dtype=np.int64)
     position[covered] = np.arange(len(covered))
-    fill = position[np.ravel_multi_index(tuple(nearest), raster.mask.shape).ravel()]
+    fill = position[np.ravel_multi_index(tuple(nearest), mask.shape).ravel()]
     folded = np.flatnonzero(texel_shade.any(axis=1)[fill])
     mesh.timings["atlas_maps"] = time.perf_counter() - start
     unshaded = _to_uint8(base)[fill].reshape(atlas_res, atlas_res, 3)
@@ -482,7 +469,8 @@ def synthesize_capture(config: SynthConfig, body: AnnyBody | None = None) -> dic
     _check_resume(out, config)
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    body = body or AnnyBody()
+    if body is None:
+        body = AnnyBody()
     performer = Performer(body, config.subdivision)
     plan = plan_capture(body, performer, config)
     n = len(plan.truth_fits)
@@ -538,14 +526,17 @@ def synthesize_capture(config: SynthConfig, body: AnnyBody | None = None) -> dic
                 timings[name] = timings.get(name, 0.0) + value
             for f in todo:
                 step = time.perf_counter()
-                write_frame(out, f, segment, performer, gt, plan, config)
+                for name, value in write_frame(out, f, segment, performer, gt, plan, config).items():
+                    timings[name] = timings.get(name, 0.0) + value
                 timings["frames"] = timings.get("frames", 0.0) + time.perf_counter() - step
             log.info("segment %d/%d written", k + 1, len(plan.segments))
     if config.contact_sheet:
         from avh.capture.contact_sheet import write_contact_sheet
 
         step = time.perf_counter()
-        write_contact_sheet(out, sorted(plan.broken))
+        actions = [(start + end) // 2 for name, start, end in plan.motion.timeline if name != "idle"]
+        actions = [f + 2 if f in plan.broken else f for f in actions]  # show actions whole
+        write_contact_sheet(out, sorted(plan.broken)[:1] + actions)
         timings["contact_sheet"] = time.perf_counter() - step
     timings["total"] = time.perf_counter() - start
     return timings
@@ -559,14 +550,15 @@ def write_frame(
     gt: GroundTruth,
     plan: Plan,
     config: SynthConfig,
-) -> None:
-    """Write one frame's scan (OBJ + MTL + PNG) and ground truth (texture.png, position.exr)."""
+) -> dict[str, float]:
+    """Write one frame's scan (OBJ + MTL + PNG) and ground truth (texture.png, position.exr); returns
+    the seconds spent on each step."""
+    clock = _Clock()
     truth = performer.truth(plan.motion.poses[frame])
+    clock.lap("truth")
     rng = np.random.default_rng([config.seed, 3, frame])
-    vertices = np.asarray(segment.attach @ truth.cloth) + rng.normal(
-        0.0, SCAN_NOISE, (segment.attach.shape[0], 3)
-    )
-    vertices = _world(vertices, plan.truth_fits[frame])
+    noise = rng.normal(0.0, SCAN_NOISE, (segment.attach.shape[0], 3))
+    vertices = _world(np.asarray(segment.attach @ truth.cloth) + noise, plan.truth_fits[frame])
     faces_text = segment.faces_text
     if frame in plan.broken:
         cut = plan.broken[frame]
@@ -575,8 +567,30 @@ def write_frame(
         keep = inside[segment.mesh.faces].all(axis=1)
         faces_text = obj_faces_text(segment.mesh.faces[keep], segment.mesh.uv_faces[keep])
     folder = out / "scans" / frame_name(frame)
-    write_png(folder / "scan.png", segment.texture(truth.bend), compression=1)
-    write_obj(folder / "scan.obj", vertices, segment.uv_text, faces_text, "scan.png")
-    position, texture = gt.maps(truth)
-    write_exr(out / "ground_truth" / frame_name(frame) / "position.exr", position)
-    write_png(out / "ground_truth" / frame_name(frame) / "texture.png", texture)
+    texture = segment.texture(truth.bend)
+    clock.lap("scan_texture")
+    with ThreadPoolExecutor(1) as writer:  # encode the 2048² PNG while the ground truth is computed
+        png = writer.submit(write_png, folder / "scan.png", texture, compression=1)
+        write_obj(folder / "scan.obj", vertices, segment.uv_text, faces_text, "scan.png")
+        clock.lap("scan_obj")
+        position, texture = gt.maps(truth)
+        clock.lap("truth_maps")
+        write_exr(out / "ground_truth" / frame_name(frame) / "position.exr", position)
+        write_png(out / "ground_truth" / frame_name(frame) / "texture.png", texture)
+        clock.lap("truth_write")
+        png.result()
+        clock.lap("scan_png_wait")
+    return clock.laps
+
+
+class _Clock:
+    """Seconds between successive ``lap`` calls, by name."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self.last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = self.laps.get(name, 0.0) + now - self.last
+        self.last = now
