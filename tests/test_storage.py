@@ -51,3 +51,12 @@ def test_missing_exr_and_wrong_shapes(tmp_path):
         write_exr(tmp_path / "x.exr", np.zeros((2, 2, 2), np.float32))
     with pytest.raises(ValueError):
         write_png(tmp_path / "x.png", np.zeros((2, 2), np.float32))
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    import os
+
+    write_json(tmp_path / "p.json", {})
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "p.json").stat().st_mode & 0o777 == 0o666 & ~umask
