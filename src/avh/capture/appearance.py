@@ -1,8 +1,8 @@
 """The performer's procedural texture: check shirt, denim, skin, hair and shoes as a solid texture of
 the rest-pose surface point, so that it is continuous across UV seams and defined for any material point.
 Colours are sRGB in [0, 1]; the pose-dependent part (wrinkle shading) multiplies them per frame. Feature
-sizes: check lines 7 mm and 3 mm wide every 45 mm, denim twill 12 mm, hair strands 10 mm (a 512²
-ground-truth texel is about 3.5 mm on the body)."""
+sizes: check lines 7 mm and 3 mm wide every 45 mm (edges ramped over 2.5 mm), denim twill 12 mm, hair
+strands 10 mm (a 512² ground-truth texel is about 3.5 mm on the body)."""
 
 from __future__ import annotations
 
@@ -18,19 +18,24 @@ DENIM = (0.17, 0.27, 0.47)
 HAIR = (0.20, 0.12, 0.07)
 SHOE = (0.90, 0.90, 0.87)
 SOLE = (0.16, 0.16, 0.16)
+EDGE = 0.0025
+"""Width (metres) of the ramp at a pattern's edge."""
 
 
 def _band(t: np.ndarray, period: float, width: float, offset: float = 0.0) -> np.ndarray:
-    """1 inside lines of ``width`` repeating every ``period`` along t, else 0."""
-    return (np.mod(t - offset, period) < width).astype(np.float32)
+    """Lines of ``width`` repeating every ``period`` along t: 1 inside, 0 outside, with edges ramped over
+    ``EDGE`` so that the pattern is band-limited for a 512² map (a hard edge aliases: it cost 3 dB)."""
+    d = np.abs(np.mod(t - offset - width / 2 + period / 2, period) - period / 2)  # distance to the centre
+    return np.clip((width / 2 - d) / EDGE + 0.5, 0.0, 1.0).astype(np.float32)
 
 
 def _shirt(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     around = np.arctan2(y + 0.03, x) * 0.14  # arc length around the body: vertical lines follow the torso
-    checks = np.maximum(_band(z, 0.045, 0.007), _band(around, 0.045, 0.007))
-    thin = np.maximum(_band(z, 0.045, 0.003, 0.021), _band(around, 0.045, 0.003, 0.021))
-    colour = np.where(checks[:, None] > 0, SHIRT_LINES, np.where(thin[:, None] > 0, SHIRT_THIN, SHIRT))
-    return colour * (1.0 - 0.25 * checks * thin)[:, None]  # darker where lines cross
+    checks = np.maximum(_band(z, 0.045, 0.007), _band(around, 0.045, 0.007))[:, None]
+    thin = np.maximum(_band(z, 0.045, 0.003, 0.021), _band(around, 0.045, 0.003, 0.021))[:, None]
+    colour = np.asarray(SHIRT) * (1 - thin) + np.asarray(SHIRT_THIN) * thin
+    colour = colour * (1 - checks) + np.asarray(SHIRT_LINES) * checks
+    return colour * (1.0 - 0.25 * checks * thin)  # darker where lines cross
 
 
 def _denim(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -45,7 +50,8 @@ def _hair(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def _shoes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
-    return np.where((z < 0.025)[:, None], SOLE, SHOE)
+    sole = np.clip((0.025 - z) / EDGE + 0.5, 0.0, 1.0)[:, None]
+    return np.asarray(SOLE) * sole + np.asarray(SHOE) * (1 - sole)
 
 
 def _skin(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
