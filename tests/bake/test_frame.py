@@ -11,7 +11,6 @@ from avh.bake.frame import (
     atlas_coverage,
     atlas_lookup,
     bake_frame,
-    bake_to_folder,
     prepare_layout,
     write_frame,
 )
@@ -194,15 +193,3 @@ def test_a_scan_split_at_its_seams_bakes_like_the_welded_one(scan_sphere, body, 
     assert np.allclose(a.confidence, b.confidence, atol=1e-5)
     assert np.array_equal(a.texture, b.texture)
 
-
-def test_bake_to_folder_records_failures_and_skips_finished_frames(tmp_path, scan_sphere, body, layout):
-    cfg = BakeConfig(resolution=64, register=False)
-    good = bake_to_folder(body, scan_sphere, layout, tmp_path / "000000", cfg)
-    assert good["ok"] and (tmp_path / "000000" / "texture.png").exists()
-    broken = dataclasses.replace(scan_sphere, texture=None)
-    bad = bake_to_folder(body, broken, layout, tmp_path / "000001", cfg)
-    assert bad == {"ok": False, "reason": "scan has no texture or UVs", "config": dataclasses.asdict(cfg)}
-    assert sorted(p.name for p in (tmp_path / "000001").iterdir()) == ["stats.json"]
-    # A rerun finds both frames complete and bakes nothing (a broken scan would now fail differently).
-    assert bake_to_folder(body, broken, layout, tmp_path / "000000", cfg) == good
-    assert bake_to_folder(body, scan_sphere, layout, tmp_path / "000001", cfg) == bad

@@ -34,7 +34,7 @@ from avh.geometry.mesh import (
     weld,
 )
 from avh.geometry.uv import TexelMap, texel_map, uv_coverage
-from avh.storage import read_json, write_exr, write_json, write_png
+from avh.storage import write_exr, write_json, write_png
 
 
 class BakeError(AvhError):
@@ -332,25 +332,3 @@ def write_frame(maps: FrameMaps, folder: str | Path, config: BakeConfig | None =
         stats["config"] = asdict(config)
     write_json(folder / "stats.json", stats)
 
-
-def bake_to_folder(
-    body_mesh_S: Mesh, scan: Mesh, layout: BakeLayout, folder: str | Path, config: BakeConfig | None = None
-) -> dict[str, Any]:
-    """Bake one frame into ``folder`` and return its stats; what a per-frame loop calls.
-
-    A frame whose ``stats.json`` exists is complete and skipped (its stats are returned). Broken input
-    does not raise: the frame's ``stats.json`` records ``ok: false`` and the reason, and the loop goes
-    on."""
-    folder = Path(folder)
-    done = folder / "stats.json"
-    if done.exists():
-        return read_json(done)
-    cfg = config or BakeConfig()
-    try:
-        maps = bake_frame(body_mesh_S, scan, layout, cfg)
-    except BakeError as exc:
-        stats = {"ok": False, "reason": str(exc), "config": asdict(cfg)}
-        write_json(done, stats)
-        return stats
-    write_frame(maps, folder, cfg)
-    return read_json(done)
