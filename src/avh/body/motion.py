@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import torch
 
-from avh.errors import AvhError
+from avh.errors import AvhError, finite_array
 from avh.storage import read_json, write_json
 
 if TYPE_CHECKING:
@@ -106,16 +106,7 @@ class Motion:
 
 
 def _float_array(value: object, name: str, where: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    try:
-        array = np.asarray(value, dtype=np.float32)
-    except (TypeError, ValueError):
-        raise AvhError(f"{where}{name} is not numeric") from None
-    if shape is not None and array.shape != shape:
-        raise AvhError(f"{where}{name} must have shape {shape}, got {array.shape}")
-    if not np.isfinite(array).all():
-        raise AvhError(f"{where}{name} contains NaN or infinite values")
-    return array
-
+    return finite_array(value, f"{where}{name}", shape)
 
 def read_motion(path: str | os.PathLike) -> Motion:
     """Read a motion by its kind: an AMASS ``.npz``, or EasyMocap JSON (a ``.json`` file or a folder)."""

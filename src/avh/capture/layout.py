@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avh.errors import AvhError
+from avh.errors import AvhError, finite_array
 from avh.storage import read_json, write_json
 
 FORMAT = "avh-capture"
@@ -105,16 +105,7 @@ def read_shape(path: Path) -> np.ndarray:
 def _array(data: dict, key: str, path: Path, shape: tuple[int, ...] | None) -> np.ndarray:
     if key not in data:
         raise AvhError(f"{path}: missing '{key}'")
-    try:
-        value = np.asarray(data[key], dtype=np.float32)
-    except (TypeError, ValueError):
-        raise AvhError(f"{path}: '{key}' is not numeric") from None
-    if shape is not None and value.shape != shape:
-        raise AvhError(f"{path}: '{key}' must have shape {shape}, got {value.shape}")
-    if not np.isfinite(value).all():
-        raise AvhError(f"{path}: '{key}' contains NaN or infinite values")
-    return value
-
+    return finite_array(data[key], f"{path}: '{key}'", shape)
 
 def find_scan(folder: Path) -> Path:
     """The mesh file of a frame folder: ``scan.*``, else the folder's only mesh file."""
