@@ -81,7 +81,7 @@ class _Baker:
         start = time.perf_counter()
         try:
             stats = self._bake(frame)
-        except (BakeError, AvhError) as exc:
+        except AvhError as exc:  # BakeError included
             stats = {"ok": False, "reason": str(exc), "seconds": {"total": time.perf_counter() - start}}
             write_json(stats_path, stats)
         return stats
