@@ -17,12 +17,12 @@ import typer
 from avh.errors import AvhError
 
 app = typer.Typer(
-    help="Animatable virtual humans: bake a volumetric capture into UV maps, learn pose → maps, animate.",
+    help="Animatable virtual humans: bake a volumetric capture into UV maps and learn pose → maps.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
 )
-body_app = typer.Typer(help="Body models: inspect, pose, export.", no_args_is_help=True)
+body_app = typer.Typer(help="Body models: inspect their mesh, UV layout and joints.", no_args_is_help=True)
 app.add_typer(body_app, name="body")
 capture_app = typer.Typer(help="Capture folders: the synthetic performer.", no_args_is_help=True)
 app.add_typer(capture_app, name="capture")
