@@ -32,10 +32,6 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 C = TypeVar("C")
 
 
-def preset_names() -> list[str]:
-    return list(PRESETS)
-
-
 def stage_config(cls: type[C], stage: str, preset: str | None = None, **overrides: Any) -> C:
     """Build ``cls`` from its defaults, then the preset's values for ``stage``, then ``overrides``
     (``None`` values in ``overrides`` are ignored, so CLI options can pass through unset)."""

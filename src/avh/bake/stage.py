@@ -158,7 +158,7 @@ def _bake_many(baker: _Baker, frames: Sequence[int], workers: int) -> dict[int, 
         stats = done[f]
         status = f"{stats['seconds']['total']:.1f} s" if stats.get("ok") else f"failed: {stats['reason']}"
         log.info("frame %d: %s", f, status)
-    return {f: baker.bake(f) for f in frames}
+    return {f: done[f] if f in done else baker.bake(f) for f in frames}  # the rest: their stats.json
 
 
 def bake_capture(

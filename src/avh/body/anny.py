@@ -131,9 +131,6 @@ class AnnyBody:
         """Every phenotype at 0.5: anny's average adult."""
         return torch.full((self.shape_dim,), 0.5, dtype=self.dtype)
 
-    def bone_index(self, name: str) -> int:
-        return self.bone_labels.index(name)
-
     def forward(
         self,
         pose: torch.Tensor,
