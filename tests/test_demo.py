@@ -17,11 +17,19 @@ TINY_PRESET = {
 }  # fmt: skip
 
 
+def dataset_frames(out, split):
+    return [item["frame"] for item in json.loads((out / "bake" / "dataset.json").read_text())[split]]
+
+
 def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setitem(PRESETS, "tiny", TINY_PRESET)
     summary = run_demo(tmp_path, preset="tiny", workers=1)
     assert summary["frames"] == 40 and summary["train"]["epochs"] == 2
     assert set(summary["evaluation"]) == {"model", "nearest_frame", "mean_maps"}
+    truth = json.loads((tmp_path / "run" / "metrics.json").read_text())["truth"]
+    assert truth["frames"] and not set(truth["frames"]) & set(dataset_frames(tmp_path, "train"))
+    assert summary["evaluation_truth"] == truth["metrics"]
+    assert all(0 < m["displacement_mm"] < 100 and 5 < m["psnr_db"] < 60 for m in truth["metrics"].values())
     dataset = json.loads((tmp_path / "bake" / "dataset.json").read_text())
     assert len(dataset["train"]) == 4 and len(dataset["val"]) == 2
     assert {"coverage", "surface_error_mean_mm"} <= set(summary["bake_metrics"])

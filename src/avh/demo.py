@@ -27,13 +27,14 @@ from avh.storage import read_json, write_json
 log = logging.getLogger("avh.demo")
 
 
-def run_demo(out: str | Path, preset: str = "cpu", frames: int | None = None, workers: int = 2,
-             seed: int = 0) -> dict[str, Any]:
+def run_demo(
+    out: str | Path, preset: str = "cpu", frames: int | None = None, workers: int = 2, seed: int = 0
+) -> dict[str, Any]:
     """Run every stage on a synthetic capture into ``out``; returns the summary written to
     ``out/demo.json``."""
     from avh.bake.stage import bake_capture
     from avh.capture.synthetic import SynthConfig, synthesize_capture
-    from avh.model.evaluate import evaluate_run, markdown_table
+    from avh.model.evaluate import evaluate_run, report
     from avh.model.export import export_onnx
     from avh.model.network import ModelConfig
     from avh.model.train import TrainConfig, load_model, train_folder
@@ -60,8 +61,14 @@ def run_demo(out: str | Path, preset: str = "cpu", frames: int | None = None, wo
     clock = time.perf_counter()
     model_config = stage_config(ModelConfig, "model", preset)
     train_config = stage_config(TrainConfig, "train", preset, seed=seed)
-    log.info("3/4 training (%s preset: %d², fc %d, latent %d, %d epochs)", preset, model_config.resolution,
-             model_config.fc, model_config.latent, train_config.epochs)
+    log.info(
+        "3/4 training (%s preset: %d², fc %d, latent %d, %d epochs)",
+        preset,
+        model_config.resolution,
+        model_config.fc,
+        model_config.latent,
+        train_config.epochs,
+    )
     result = train_folder(out / "bake", out / "run", model_config, train_config, resume=True)
     seconds["train"] = time.perf_counter() - clock
 
@@ -70,7 +77,7 @@ def run_demo(out: str | Path, preset: str = "cpu", frames: int | None = None, wo
     evaluation = evaluate_run(out / "run")
     export_onnx(load_model(out / "run" / "best.pt"), out / "avatar.onnx")
     seconds["evaluate_export"] = time.perf_counter() - clock
-    log.info("%s", markdown_table(evaluation["metrics"]))
+    log.info("%s", report(evaluation))
 
     summary = {
         "preset": preset,
@@ -80,6 +87,7 @@ def run_demo(out: str | Path, preset: str = "cpu", frames: int | None = None, wo
         "bake_metrics": read_json(out / "bake" / "metrics.json")["overall"],
         "train": {"epochs": result.epochs, "best_val_loss": result.best_val_loss},
         "evaluation": evaluation["metrics"],
+        "evaluation_truth": evaluation["truth"]["metrics"],
         "seconds": seconds,
     }  # fmt: skip
     write_json(out / "demo.json", summary)

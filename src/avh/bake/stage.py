@@ -96,30 +96,40 @@ class _Baker:
     def _bake(self, frame: int) -> dict[str, Any]:
         fit = self.fit(frame)
         if fit.pose.shape != (len(self.body.pose_joints), 3):
-            raise BakeError(f"fit pose has shape {fit.pose.shape}, the body model has "
-                            f"{len(self.body.pose_joints)} pose joints")
+            raise BakeError(
+                f"fit pose has shape {fit.pose.shape}, the body model has "
+                f"{len(self.body.pose_joints)} pose joints"
+            )
         shadow = self._shadow(fit.pose)
         scan = load_scan(self.capture.scans[frame])
         scan.vertices = _to_root_frame(scan.vertices, fit)
-        maps = bake_frame(Mesh(shadow, self.body.faces, self.body.uv, self.body.uv_faces), scan,
-                          self.layout, self.config)
+        maps = bake_frame(
+            Mesh(shadow, self.body.faces, self.body.uv, self.body.uv_faces), scan, self.layout, self.config
+        )
         if self.capture.has_ground_truth:
-            truth = load_truth(self.capture.ground_truth_dir(frame),
-                               self.capture.ground_truth_dir() / "valid.png", self.config.resolution)
+            truth = load_truth(
+                self.capture.ground_truth_dir(frame),
+                self.capture.ground_truth_dir() / "valid.png",
+                self.config.resolution,
+            )
             if not self.true_fits:  # the truth is in the true root frame: bring it into the fit's
                 world = _from_root_frame(truth.position, self._true_fit(frame))
                 truth.position = _to_root_frame(world, fit)
             tm = self.layout.texels
             shadow_points = tm.image(tm.sample(shadow))
-            maps.stats["truth"] = frame_metrics(maps.texture, maps.displacement, maps.confidence,
-                                                maps.valid, shadow_points, truth)
+            maps.stats["truth"] = frame_metrics(
+                maps.texture, maps.displacement, maps.confidence, maps.valid, shadow_points, truth
+            )
         write_frame(maps, self.frame_dir(frame), self.config)
         return maps.stats
 
 
 def _placement(fit: FrameFit) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    return (torch.as_tensor(fit.global_rotation, dtype=torch.float32)[None],
-            torch.as_tensor(fit.translation, dtype=torch.float32)[None], torch.tensor([float(fit.scale)]))
+    return (
+        torch.as_tensor(fit.global_rotation, dtype=torch.float32)[None],
+        torch.as_tensor(fit.translation, dtype=torch.float32)[None],
+        torch.tensor([float(fit.scale)]),
+    )
 
 
 def _to_root_frame(points: np.ndarray, fit: FrameFit) -> np.ndarray:
@@ -150,8 +160,15 @@ def _bake_many(baker: _Baker, frames: Sequence[int], workers: int) -> dict[int, 
     """Bake ``frames``, in parallel when ``workers`` > 1, skipping finished ones."""
     todo = [f for f in frames if not (baker.frame_dir(f) / "stats.json").exists()]
     if workers > 1 and len(todo) > 1:
-        done = dict(map_frames(_bake_in_worker, todo, workers, _init_worker,
-                               (baker.capture.root, baker.out, baker.config, baker.true_fits)))
+        done = dict(
+            map_frames(
+                _bake_in_worker,
+                todo,
+                workers,
+                _init_worker,
+                (baker.capture.root, baker.out, baker.config, baker.true_fits),
+            )
+        )
     else:
         done = {f: baker.bake(f) for f in todo}
     for f in todo:
@@ -177,11 +194,12 @@ def bake_capture(
     out = Path(out)
     baker = _Baker(Path(capture_dir), out, config, true_fits)
     capture = baker.capture
+    select = select or SelectConfig()
     selection: Selection | None = None
     if frames == "all":
         chosen = list(capture.frames)
     elif frames == "selected":
-        selection = _select(baker, select or SelectConfig(), workers)
+        selection = _select(baker, select, workers)
         chosen = sorted(set(selection.train) | set(selection.val) | set(selection.rejected))
     else:
         chosen = [int(f) for f in frames]
@@ -206,7 +224,7 @@ def bake_capture(
     if truth:
         write_json(out / "metrics.json", {"overall": summarize(truth), "frames": truth})
     if selection is not None:
-        _write_selection(out, baker, selection)
+        _write_selection(out, baker, selection, select)
     return summary
 
 
@@ -225,7 +243,7 @@ def _select(baker: _Baker, config: SelectConfig, workers: int) -> Selection:
     return select_frames(poses, capture.frames, config, is_good, prefetch)
 
 
-def _write_selection(out: Path, baker: _Baker, selection: Selection) -> None:
+def _write_selection(out: Path, baker: _Baker, selection: Selection, config: SelectConfig) -> None:
     write_json(out / "selection.json", selection.to_json())
 
     def items(frames: list[int]) -> list[dict[str, Any]]:
@@ -233,7 +251,7 @@ def _write_selection(out: Path, baker: _Baker, selection: Selection) -> None:
 
     write_json(out / "dataset.json", {
         "format": "avh-maps", "version": 1, "resolution": baker.config.resolution,
-        "n_joints": len(baker.body.pose_joints), "capture": str(baker.capture.root),
+        "n_joints": len(baker.body.pose_joints), "capture": str(baker.capture.root), "gap": config.gap,
+        "body_model": baker.capture.body_model, "shape": baker.shape.numpy(),
         "train": items(selection.train), "val": items(selection.val),
     })  # fmt: skip
-

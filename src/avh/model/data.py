@@ -6,7 +6,10 @@ Every item is a dict: ``pose`` (J, 3) axis-angle, ``texture`` (3, R, R) in [0, 1
 On disk (DESIGN.md §2)::
 
     DATASET/dataset.json   {"format": "avh-maps", "version": 1, "resolution": R, "n_joints": J,
-                            "train": [{"frame": 12, "pose": [[x, y, z], ...]}, ...], "val": [...]}
+                            "train": [{"frame": 12, "pose": [[x, y, z], ...]}, ...], "val": [...],
+                            optional: "capture": its folder, "gap": validation frames' distance
+                            (frames) from training frames, "body_model" and "shape": the body
+                            the displacements are offsets from}
     DATASET/frames/000012/texture.png        8-bit sRGB
                           displacement.exr   float32 RGB = xyz, metres, root frame
                           confidence.exr     float32 Y, κ
@@ -20,7 +23,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -230,8 +233,10 @@ def open_frames(path: str | os.PathLike, resolution: int | None = None) -> tuple
     (default: as stored)."""
     root = Path(path)
     stored, splits = _read_index(root)
-    return tuple(FramesOnDisk(root, frames, poses, stored, resolution or stored)  # type: ignore[return-value]
-                 for frames, poses in (splits["train"], splits["val"]))
+    return tuple(
+        FramesOnDisk(root, frames, poses, stored, resolution or stored)  # type: ignore[return-value]
+        for frames, poses in (splits["train"], splits["val"])
+    )
 
 
 def open_dataset(path: str | os.PathLike) -> MapsSplits:
@@ -244,6 +249,42 @@ def open_dataset(path: str | os.PathLike) -> MapsSplits:
             items = list(pool.map(lambda f: read_frame(frame_dir(root, f), resolution), frames))
             datasets[name] = MapsDataset(poses, *(np.stack([it[k] for it in items]) for k in KEYS[1:]))
     return MapsSplits(datasets["train"], datasets["val"], splits["train"][0], splits["val"][0])
+
+
+class AverageMaps(NamedTuple):
+    """What a dataset's frames have in common, per texel."""
+
+    texture: torch.Tensor
+    """(3, R, R) mean texture."""
+    displacement: torch.Tensor
+    """(3, R, R) mean displacement over the texel's valid inliers (zero where it has none)."""
+    observed: torch.Tensor
+    """(1, R, R) bool: some frame saw the texel confidently (valid, κ ≥ ``OBSERVED``)."""
+
+
+OBSERVED = 0.5
+"""κ at or above which a frame counts as having seen a texel."""
+
+
+def average_maps(data: Dataset) -> AverageMaps:
+    """The per-texel mean maps of ``data``'s frames and the texels they saw (:class:`AverageMaps`)."""
+    texture_sum = displacement_sum = count = observed = None
+    for index in range(len(data)):
+        item = data[index]
+        valid_inlier = (item["displacement"].abs() <= DISPLACEMENT_RANGE).all(0, keepdim=True) & item["valid"]
+        inlier = valid_inlier.float()
+        seen = item["valid"] & (item["confidence"] >= OBSERVED)
+        if texture_sum is None:
+            texture_sum = torch.zeros_like(item["texture"])
+            displacement_sum, count = torch.zeros_like(item["displacement"]), torch.zeros_like(inlier)
+            observed = torch.zeros_like(seen)
+        texture_sum += item["texture"]
+        displacement_sum += item["displacement"] * inlier
+        count += inlier
+        observed |= seen
+    if texture_sum is None:
+        raise AvhError("cannot average the maps of an empty dataset")
+    return AverageMaps(texture_sum / len(data), displacement_sum / count.clamp_min(1), observed)
 
 
 def smooth_maps(

@@ -4,6 +4,7 @@ Metrics, pooled over all evaluated frames: the training losses (masked MSE), tex
 texels with κ ≥ 0.5, and the mean displacement error (Euclidean, mm) over valid texels with w ≥ 0.5 whose
 target is no outlier. Baselines: the maps of the training frame nearest in pose (Euclidean distance of the
 sin/cos encodings) and the per-texel mean of the training maps (displacement: mean of valid inliers).
+On a synthetic capture the same metrics are also taken against the true maps of held-out frames.
 """
 
 from __future__ import annotations
@@ -13,11 +14,15 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import torch
 
-from avh.model.data import MapsDataset, downsample, open_dataset
+from avh.capture.layout import read_capture
+from avh.dataset.select import SelectConfig
+from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
 from avh.model.losses import avh_loss
 from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
+from avh.model.truth import held_out_frames, truth_dataset
 from avh.storage import read_json, write_json
 
 Predictor = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
@@ -39,12 +44,7 @@ def nearest_frame(train: MapsDataset) -> Predictor:
 
 def mean_maps(train: MapsDataset) -> Predictor:
     """Predict the same maps for every pose: the per-texel mean of the training maps."""
-    all_frames = train.batch(range(len(train)))
-    texture = all_frames["texture"].mean(0)
-    inlier = (
-        (all_frames["displacement"].abs() <= DISPLACEMENT_RANGE).all(1, keepdim=True) & all_frames["valid"]
-    ).float()
-    displacement = (all_frames["displacement"] * inlier).sum(0) / inlier.sum(0).clamp_min(1)
+    texture, displacement, _ = average_maps(train)
 
     def predict(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         n = len(pose)
@@ -108,10 +108,17 @@ def compare(model: AVHNet, train: MapsDataset, held_out: MapsDataset) -> dict[st
 
 
 def evaluate_run(
-    run: str | os.PathLike, dataset: str | os.PathLike | None = None, device: str = "auto"
+    run: str | os.PathLike,
+    dataset: str | os.PathLike | None = None,
+    device: str = "auto",
+    truth_frames: int = 48,
 ) -> dict:
     """Evaluate ``run``'s best model on the validation frames of ``dataset`` (default: the one it was
-    trained on) and write ``run/metrics.json``."""
+    trained on) and write ``run/metrics.json``.
+
+    When the dataset names a capture with ground truth (a synthetic one), the model and the baselines are
+    also measured against the true maps (:mod:`avh.model.truth`) of up to ``truth_frames`` held-out
+    frames: those more than the dataset's ``gap`` frames from every training frame."""
     from avh.model.distributed import resolve_device
     from avh.model.train import load_model
 
@@ -127,6 +134,17 @@ def evaluate_run(
         "resolution": model.resolution,
         "metrics": compare(model, train, val),
     }
+    index = read_json(dataset / "dataset.json")
+    capture_dir = index.get("capture")
+    if truth_frames > 0 and capture_dir is not None and Path(capture_dir).is_dir():
+        capture = read_capture(capture_dir)
+        if capture.has_ground_truth:
+            gap = int(index.get("gap", SelectConfig.gap))
+            frames = held_out_frames(capture.frames, splits.train_frames, gap, truth_frames)
+            shape = np.asarray(index["shape"], np.float32) if "shape" in index else None
+            truth = truth_dataset(capture, frames, model.resolution, shape).to(where)
+            results["truth"] = {"capture": capture_dir, "gap": gap, "frames": frames,
+                                "metrics": compare(model, train, truth)}  # fmt: skip
     write_json(run / "metrics.json", results)
     return results
 
@@ -143,3 +161,15 @@ def markdown_table(metrics: dict[str, dict[str, float]]) -> str:
             f"| {m['psnr_db']:.2f} | {m['displacement_mm']:.2f} |"
         )
     return "\n".join(lines)
+
+
+def report(results: dict) -> str:
+    """:func:`evaluate_run`'s results as Markdown: validation frames, then the truth when there is one."""
+    text = f"validation frames {results['frames']} (baked maps)\n\n{markdown_table(results['metrics'])}"
+    if "truth" in results:
+        truth = results["truth"]
+        text += (
+            f"\n\n{len(truth['frames'])} held-out frames (> {truth['gap']} frames from training), "
+            f"against the ground truth\n\n{markdown_table(truth['metrics'])}"
+        )
+    return text
