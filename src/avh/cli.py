@@ -39,8 +39,10 @@ def body_info(
 
     kwargs = {} if model == "anny" else {"model_path": model_path, "uv_path": uv_path}
     body = load_body(model, **kwargs)
-    typer.echo(f"{body.name}: {body.n_vertices} vertices, {len(body.faces)} triangles, "
-               f"{len(body.uv)} UV coordinates, up axis {body.up_axis}, shape dim {body.shape_dim}")
+    typer.echo(
+        f"{body.name}: {body.n_vertices} vertices, {len(body.faces)} triangles, "
+        f"{len(body.uv)} UV coordinates, up axis {body.up_axis}, shape dim {body.shape_dim}"
+    )
     for i, (joint, smpl) in enumerate(zip(body.joint_names, body.smpl_names, strict=True)):
         parent = body.joint_parents[i]
         parent_name = body.joint_names[parent] if parent >= 0 else "-"
@@ -74,6 +76,9 @@ def train_cmd(
     fc: Annotated[int | None, typer.Option(help="feature cuboid side (overrides the preset)")] = None,
     latent: Annotated[int | None, typer.Option(help="latent pose size (overrides the preset)")] = None,
     resolution: Annotated[int | None, typer.Option(help="map resolution to train at")] = None,
+    base: Annotated[
+        str | None, typer.Option(help="outputs offset 'constant' maps (the paper) or the 'mean' maps")
+    ] = None,
     in_memory: Annotated[bool, typer.Option(help="hold all frames in memory, else read from disk")] = True,
 ) -> None:
     """Train the pose -> (texture, displacement) network; under torchrun on every GPU (DDP).
@@ -87,14 +92,14 @@ def train_cmd(
         model_config, config = run_configs(out, epochs=epochs, device=device, compile=compile)
     else:
         model_config, config = _model_and_train_configs(preset, epochs=epochs, device=device, compile=compile)
-        sizes = {"fc": fc, "latent": latent, "resolution": resolution}
-        model_config = dataclasses.replace(model_config, **{k: v for k, v in sizes.items() if v is not None})
+        chosen = {"fc": fc, "latent": latent, "resolution": resolution, "base": base}
+        model_config = dataclasses.replace(model_config, **{k: v for k, v in chosen.items() if v is not None})
     result = train_folder(dataset, out, model_config, config, resume=resume, in_memory=in_memory)
     if os.environ.get("RANK", "0") == "0":  # under torchrun, one summary
         typer.echo(
-        f"{out}: {result.epochs} epochs, final validation loss {result.final_val_loss:.4e}, best "
-        f"{result.best_val_loss:.4e} (epoch {result.best_epoch + 1}), {result.seconds / 60:.1f} min"
-    )
+            f"{out}: {result.epochs} epochs, final validation loss {result.final_val_loss:.4e}, best "
+            f"{result.best_val_loss:.4e} (epoch {result.best_epoch + 1}), {result.seconds / 60:.1f} min"
+        )
 
 
 @app.command("evaluate")
@@ -104,11 +109,15 @@ def evaluate_cmd(
         Path | None, typer.Option(help="dataset to evaluate on (default: the training one)")
     ] = None,
     device: Annotated[str, typer.Option(help="'auto', 'cpu' or 'cuda'")] = "auto",
+    truth_frames: Annotated[
+        int, typer.Option(help="synthetic captures: held-out frames to compare with the truth (0: none)")
+    ] = 48,
 ) -> None:
-    """Evaluate a run's best model and two baselines on validation frames; writes RUN/metrics.json."""
-    from avh.model.evaluate import evaluate_run, markdown_table
+    """Evaluate a run's best model and two baselines on validation frames (and, on a synthetic capture,
+    against the truth of held-out frames); writes RUN/metrics.json."""
+    from avh.model.evaluate import evaluate_run, report
 
-    typer.echo(markdown_table(evaluate_run(run, dataset, device)["metrics"]))
+    typer.echo(report(evaluate_run(run, dataset, device, truth_frames)))
 
 
 @app.command("sweep")

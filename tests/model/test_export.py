@@ -1,15 +1,21 @@
 import numpy as np
 import onnx
 import onnxruntime as ort
+import pytest
 import torch
 
 from avh.model.export import export_onnx
 from avh.model.network import AVHNet
 
 
-def test_onnx_matches_torch(tmp_path):
+@pytest.mark.parametrize("base", ["constant", "mean"])
+def test_onnx_matches_torch(tmp_path, base):
     torch.manual_seed(0)
-    model = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16)
+    model = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16, base=base)
+    if base == "mean":
+        model.set_base(torch.rand(3, 16, 16), torch.randn(3, 16, 16) * 0.01, torch.rand(1, 16, 16) > 0.3)
+        for decoder in (model.texture, model.displacement):  # non-zero offsets
+            torch.nn.init.normal_(decoder[-2].weight)
     model.train()
     for _ in range(2):  # give batch norm non-trivial running statistics
         model(torch.randn(4, 3, 3))

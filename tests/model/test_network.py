@@ -60,3 +60,28 @@ def test_decoders_share_the_cuboid_but_not_weights():
 def test_bad_sizes_raise_avh_error(fc, latent, resolution):
     with pytest.raises(AvhError):
         AVHNet(fc=fc, latent=latent, resolution=resolution)
+
+
+def test_a_mean_base_network_offsets_its_base_where_it_was_observed():
+    torch.manual_seed(0)
+    plain = AVHNet(n_joints=2, fc=4, latent=16, resolution=16, hidden=8)
+    model = AVHNet(n_joints=2, fc=4, latent=16, resolution=16, hidden=8, base="mean")
+    assert count_parameters(model) == count_parameters(plain)
+    texture = torch.rand(3, 16, 16)
+    displacement = (torch.rand(3, 16, 16) - 0.5) * 0.02
+    observed = torch.ones(1, 16, 16, dtype=torch.bool)
+    observed[:, :4] = False
+    model.set_base(texture, displacement, observed)
+    out_texture, out_displacement = model.eval()(torch.randn(4, 2, 3))
+    torch.testing.assert_close(out_texture, texture.expand(4, -1, -1, -1))  # zero offsets at the start
+    torch.testing.assert_close(out_displacement, displacement.expand(4, -1, -1, -1))
+    extra = set(model.state_dict()) - set(plain.state_dict())
+    assert extra == {"texture_base", "displacement_base", "observed"}
+    with pytest.raises(AvhError, match="base='mean'"):
+        plain.set_base(texture, displacement, observed)
+    with torch.no_grad():  # offsets move the maps within the base ± 0.5 and ± 5 cm, texture clamped to [0, 1]
+        model.texture[-2].bias.fill_(10.0)
+        model.displacement[-2].bias.fill_(-10.0)
+    out_texture, out_displacement = model(torch.randn(1, 2, 3))
+    torch.testing.assert_close(out_texture[0], torch.where(observed, (texture + 0.5).clamp(max=1), texture))
+    torch.testing.assert_close(out_displacement[0], torch.where(observed, displacement - 0.05, displacement))

@@ -21,6 +21,18 @@ def test_tiny_model_overfits_a_few_frames(tmp_path, tiny_config):
     assert metrics["model"]["psnr_db"] > metrics["mean_maps"]["psnr_db"] + 10
 
 
+def test_a_mean_base_model_starts_from_the_training_maps_mean(tmp_path, tiny_splits, tiny_config):
+    from avh.model.data import average_maps
+
+    model_config = ModelConfig(fc=4, latent=16, resolution=16, hidden=16, n_joints=3, base="mean")
+    train(tiny_splits.train, tiny_splits.val, model_config, tiny_config(epochs=1), tmp_path / "run")
+    model = load_model(tmp_path / "run" / "best.pt")
+    mean = average_maps(tiny_splits.train)
+    torch.testing.assert_close(model.texture_base, mean.texture)
+    torch.testing.assert_close(model.displacement_base, mean.displacement)
+    assert torch.equal(model.observed.bool(), mean.observed) and 0.2 < mean.observed.float().mean() < 1
+
+
 def test_resume_continues_exactly(tmp_path, tiny_splits, tiny_model, tiny_config):
     config = tiny_config(epochs=4)
     full = train(tiny_splits.train, tiny_splits.val, tiny_model, config, tmp_path / "full")

@@ -22,6 +22,7 @@ DISPLACEMENT_RANGE = 0.05
 """Metres: tanh's ±1 maps to ±5 cm, the paper's outlier limit."""
 
 Upsample = Literal["transpose", "bilinear"]
+Base = Literal["constant", "mean"]
 
 
 @dataclass
@@ -40,6 +41,10 @@ class ModelConfig:
     """Pose joints (SMPL: 23 non-root joints)."""
     upsample: str = "transpose"
     """'transpose' (ConvTranspose 2×2, stride 2) or 'bilinear' (bilinear ×2, then Conv 1×1)."""
+    base: str = "constant"
+    """What the decoders' outputs are offsets from: 'constant' (the paper: mid-grey texture, zero
+    displacement) or 'mean' (the training frames' mean maps, stored in the model as constants; texels
+    that no training frame saw keep the mean)."""
 
 
 def encode_pose(pose: torch.Tensor) -> torch.Tensor:
@@ -88,6 +93,7 @@ class AVHNet(nn.Module):
         resolution: int = 1024,
         hidden: int = 256,
         upsample: Upsample = "transpose",
+        base: Base = "constant",
     ) -> None:
         super().__init__()
         stages = round(math.log2(resolution / fc)) if resolution >= fc > 0 else -1
@@ -100,6 +106,8 @@ class AVHNet(nn.Module):
             )
         if upsample not in ("transpose", "bilinear"):
             raise AvhError(f"upsample must be 'transpose' or 'bilinear', got {upsample!r}")
+        if base not in ("constant", "mean"):
+            raise AvhError(f"base must be 'constant' or 'mean', got {base!r}")
         self.n_joints, self.fc, self.latent, self.resolution = n_joints, fc, latent, resolution
         self.mlp = nn.Sequential(
             nn.Linear(6 * n_joints, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent)
@@ -107,19 +115,45 @@ class AVHNet(nn.Module):
         self.features = nn.Parameter(torch.randn(latent, fc, fc))
         self.texture = Decoder(latent, stages, upsample)
         self.displacement = Decoder(latent, stages, upsample)
+        self.base = base
+        if base == "mean":  # buffers, not parameters: set once from the data (set_base), never trained
+            self.register_buffer("texture_base", torch.full((3, resolution, resolution), 0.5))
+            self.register_buffer("displacement_base", torch.zeros(3, resolution, resolution))
+            self.register_buffer("observed", torch.ones(1, resolution, resolution))
+            for decoder in (self.texture, self.displacement):  # start at the base: offsets of zero
+                nn.init.zeros_(decoder[-2].weight)
+                nn.init.zeros_(decoder[-2].bias)
 
     @classmethod
     def from_config(cls, config: ModelConfig) -> AVHNet:
         return cls(
-            config.n_joints, config.fc, config.latent, config.resolution, config.hidden, config.upsample
+            config.n_joints,
+            config.fc,
+            config.latent,
+            config.resolution,
+            config.hidden,
+            config.upsample,
+            config.base,
         )  # type: ignore[arg-type]
+
+    def set_base(self, texture: torch.Tensor, displacement: torch.Tensor, observed: torch.Tensor) -> None:
+        """Set what a ``base="mean"`` network predicts offsets from: the mean texture and displacement
+        (3, R, R); ``observed`` (1, R, R) bool marks the texels that the training data saw, the only ones
+        whose offsets the data can teach (elsewhere the output is the base)."""
+        if self.base != "mean":
+            raise AvhError("only a network with base='mean' has base maps")
+        self.texture_base.copy_(texture)
+        self.displacement_base.copy_(displacement)
+        self.observed.copy_(observed)
 
     def forward(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.mlp(encode_pose(pose))
         cuboid = z[:, :, None, None] * self.features
-        texture = (self.texture(cuboid) + 1) * 0.5
-        displacement = self.displacement(cuboid) * DISPLACEMENT_RANGE
-        return texture, displacement
+        texture, displacement = self.texture(cuboid), self.displacement(cuboid) * DISPLACEMENT_RANGE
+        if self.base == "constant":
+            return (texture + 1) * 0.5, displacement
+        texture = (self.texture_base + 0.5 * self.observed * texture).clamp(0, 1)
+        return texture, self.displacement_base + self.observed * displacement
 
 
 def count_parameters(model: nn.Module) -> int:

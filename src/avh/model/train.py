@@ -34,7 +34,7 @@ from torch import nn
 from torch.utils.data import BatchSampler, DataLoader, Dataset, DistributedSampler
 
 from avh.errors import AvhError
-from avh.model.data import MapsDataset, downsample, open_dataset, open_frames
+from avh.model.data import MapsDataset, average_maps, downsample, open_dataset, open_frames
 from avh.model.distributed import setup, synchronise_batch_norm, teardown
 from avh.model.losses import avh_loss
 from avh.model.network import AVHNet, ModelConfig
@@ -144,6 +144,8 @@ def train(
         torch.backends.cudnn.benchmark = True  # fixed shapes: pick the fastest convolution algorithms once
     torch.manual_seed(config.seed)
     model: nn.Module = AVHNet.from_config(model_config).to(proc.device)
+    if model_config.base == "mean":
+        model.set_base(*(maps.to(proc.device) for maps in average_maps(train_data)))
     if proc.world > 1:  # before the optimizer: the synchronised layers have new parameter objects
         model = synchronise_batch_norm(model, proc.device)
     if rt.channels_last:
