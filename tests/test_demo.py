@@ -12,7 +12,7 @@ TINY_PRESET = {
                 "broken_every": 40, "contact_sheet": False, "parallel": False},
     "bake": {"resolution": 32},
     "select": {"train": 4, "val": 2, "gap": 1},
-    "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32},
+    "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32, "base": "mean"},
     "train": {"epochs": 2, "batch_size": 4, "progress": False, "tensorboard": False},
 }  # fmt: skip
 

@@ -3,7 +3,8 @@
 Each stage keeps its config dataclass beside its code (fields with docstrings, defaults = the paper's
 values); a preset overrides some fields per stage. ``paper`` is the paper's setting (1024² maps,
 fc 32, latent 1024, 500 epochs); ``cpu`` trades resolution, network size and epochs so that the whole
-pipeline runs in minutes on two CPU cores.
+pipeline runs in minutes on two CPU cores; its network predicts offsets from the training frames' mean
+maps (``base="mean"``), which at this size is worth ~9 dB on held-out frames (benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     },
     "cpu": {
         "bake": {"resolution": 256},
-        "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256},
+        "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256, "base": "mean"},
         "train": {"epochs": 100, "batch_size": 8, "lr": 0.00131, "gamma": 0.99},
-        "select": {"train": 30, "val": 6, "gap": 3},
+        "select": {"train": 60, "val": 10, "gap": 3},
         "capture": {"frames": 300, "atlas_res": 1024, "triangles": 40_000},
     },
 }

@@ -1,0 +1,67 @@
+"""The network against its baselines on the synthetic performer: select and bake the frames (or reuse a
+bake folder), train one run per output base, evaluate each on the validation frames and against the
+ground truth of held-out frames. Prints one table row per predictor and run.
+
+    PYTHONPATH=src python benchmarks/train_synthetic.py --capture CAPTURE [--bake DIR] [--true-fits]
+        [--train 60 --val 10 --gap 3] [--epochs 100] [--bases constant,mean] [--out DIR]
+
+Defaults are the ``cpu`` preset's (256² bake, 128² network, fc 16, latent 128).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from avh.bake.frame import BakeConfig
+from avh.bake.stage import bake_capture
+from avh.config import PRESETS, stage_config
+from avh.dataset.select import SelectConfig
+from avh.model.evaluate import evaluate_run
+from avh.model.network import ModelConfig
+from avh.model.train import TrainConfig, train_folder
+
+
+def main() -> None:
+    select = PRESETS["cpu"]["select"]
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--capture", type=Path, required=True)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/out/train_synthetic"))
+    parser.add_argument("--bake", type=Path, default=None, help="bake folder to reuse (default: OUT/bake)")
+    parser.add_argument("--true-fits", action="store_true", help="bake with the true fits")
+    parser.add_argument("--train", type=int, default=select["train"])
+    parser.add_argument("--val", type=int, default=select["val"])
+    parser.add_argument("--gap", type=int, default=select["gap"])
+    parser.add_argument("--epochs", type=int, default=None, help="default: the cpu preset's")
+    parser.add_argument("--bases", default="constant,mean")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+
+    bake = args.bake or args.out / "bake"
+    start = time.perf_counter()
+    selection = SelectConfig(train=args.train, val=args.val, gap=args.gap)
+    bake_capture(args.capture, bake, stage_config(BakeConfig, "bake", "cpu"), "selected", args.workers,
+                 selection, true_fits=args.true_fits)  # fmt: skip
+    print(f"bake/selection: {time.perf_counter() - start:.0f} s ({args.train} + {args.val} frames, "
+          f"gap {args.gap}, {'true' if args.true_fits else 'provided'} fits)")  # fmt: skip
+    print("| run | seconds | best epoch | predictor | val PSNR (dB) | val mm | truth PSNR (dB) | truth mm |")
+    print("|---|---|---|---|---|---|---|---|")
+    for base in args.bases.split(","):
+        run = args.out / f"run_{base}_{args.train}_{'true' if args.true_fits else 'provided'}"
+        model = stage_config(ModelConfig, "model", "cpu", base=base)
+        config = stage_config(TrainConfig, "train", "cpu", epochs=args.epochs, device="cpu", progress=False,
+                              tensorboard=False)  # fmt: skip
+        start = time.perf_counter()
+        result = train_folder(bake, run, model, config, resume=True)
+        seconds = time.perf_counter() - start
+        metrics = evaluate_run(run)
+        for name, val in metrics["metrics"].items():
+            truth = metrics["truth"]["metrics"][name] if "truth" in metrics else {}
+            print(f"| {base} | {seconds:.0f} | {result.best_epoch + 1} | {name} | {val['psnr_db']:.2f} "
+                  f"| {val['displacement_mm']:.2f} | {truth.get('psnr_db', float('nan')):.2f} "
+                  f"| {truth.get('displacement_mm', float('nan')):.2f} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
