@@ -187,6 +187,34 @@ def _frames_option(frames: str) -> str | list[int]:
         raise AvhError(f"--frames must be 'all', 'selected' or a list like 0,5,9; got {frames!r}") from None
 
 
+@app.command("fit")
+def fit_cmd(
+    capture: Annotated[Path, typer.Argument(help="capture folder (see README: Capture folder layout)")],
+    out: Annotated[Path, typer.Option(help="folder for the refined fits; a rerun skips finished frames")],
+    frames: Annotated[str, typer.Option(help="'all' or 0,5,9 (the shape uses the whole capture)")] = "all",
+    workers: Annotated[int, typer.Option(help="frames refined in parallel (processes)")] = 1,
+    preset: PresetOption = None,
+    shape_frames: Annotated[int | None, typer.Option(help="frames that estimate the shared shape")] = None,
+) -> None:
+    """Refine the capture's body fits to its scans, with one shape shared by the sequence."""
+    from avh.config import stage_config
+    from avh.fit.refine import FitConfig
+    from avh.fit.stage import fit_capture
+
+    if frames == "selected":
+        raise AvhError("--frames must be 'all' or a list like 0,5,9 for avh fit")
+    config = stage_config(FitConfig, "fit", preset, shape_frames=shape_frames)
+    summary = fit_capture(capture, out, config, _frames_option(frames), workers)
+    typer.echo(f"{out}: {len(summary['frames'])} frames, {len(summary['refined'])} refined, "
+               f"{len(summary['kept_provided'])} kept the provided fit, "
+               f"{summary['mean_seconds']:.1f} s per frame")  # fmt: skip
+    if "truth" in summary:
+        t = summary["truth"]
+        typer.echo(f"against the ground truth: mean vertex error {t['vertex_error_mean_mm_before']:.2f} -> "
+                   f"{t['vertex_error_mean_mm_after']:.2f} mm, joint angle error "
+                   f"{t['joint_angle_error_deg_before']:.3f} -> {t['joint_angle_error_deg_after']:.3f}°")  # fmt: skip
+
+
 @app.command("bake")
 def bake_cmd(
     capture: Annotated[Path, typer.Argument(help="capture folder (see README: Capture folder layout)")],
@@ -200,6 +228,7 @@ def bake_cmd(
     gap: Annotated[int | None, typer.Option(help="with --frames selected: see avh select")] = None,
     cosine_visibility: Annotated[bool, typer.Option(help="cosine-weighted visibility rays")] = False,
     true_fits: Annotated[bool, typer.Option(help="synthetic captures: bake with the true fits")] = False,
+    fits: Annotated[Path | None, typer.Option(help="bake with these fits and shape (avh fit --out)")] = None,
 ) -> None:
     """Bake each frame's scan into the body's UV space: texture, displacement, confidence, visibility."""
     from avh.bake.frame import BakeConfig
@@ -210,7 +239,7 @@ def bake_cmd(
     config = stage_config(BakeConfig, "bake", preset, resolution=res,
                           cosine_visibility=cosine_visibility or None)  # fmt: skip
     select = stage_config(SelectConfig, "select", preset, train=train, val=val, gap=gap)
-    summary = bake_capture(capture, out, config, _frames_option(frames), workers, select, true_fits)
+    summary = bake_capture(capture, out, config, _frames_option(frames), workers, select, true_fits, fits)
     typer.echo(f"{out}: {len(summary['frames'])} frames, {len(summary['failed'])} failed, "
                f"mean confidence {summary['mean_confidence'] or 0:.3f}")  # fmt: skip
     if (out / "metrics.json").exists():

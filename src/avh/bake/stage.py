@@ -47,18 +47,30 @@ class _Baker:
     """What every frame of a capture shares: the capture index, the body model and its UV layout.
 
     ``true_fits`` bakes with a synthetic capture's true fits and shape (``ground_truth/fits``) instead
-    of the provided, perturbed ones: the metrics then measure the bake alone, without the fit's error."""
+    of the provided, perturbed ones: the metrics then measure the bake alone, without the fit's error.
+    ``fits`` bakes with the fits and shape in that folder (``avh fit``'s output, the capture's layout)."""
 
-    def __init__(self, capture_dir: Path, out: Path, config: BakeConfig, true_fits: bool = False) -> None:
+    def __init__(
+        self,
+        capture_dir: Path,
+        out: Path,
+        config: BakeConfig,
+        true_fits: bool = False,
+        fits: Path | None = None,
+    ) -> None:
         self.capture: Capture = read_capture(capture_dir)
         self.out = out
         self.config = config
         self.true_fits = true_fits
+        self.refined_fits = fits
         if true_fits and not self.capture.has_ground_truth:
             raise AvhError(f"{self.capture.root}: --true-fits needs a synthetic capture's ground truth")
+        if true_fits and fits is not None:
+            raise AvhError("--true-fits and --fits exclude each other")
+        self.fits_dir = self.capture.ground_truth_dir() / "fits" if true_fits else fits
         self.body: BodyModel = load_body(self.capture.body_model)
-        shape = read_shape(self.capture.ground_truth_dir() / "fits" / "shape.json") if true_fits else None
-        self.shape = torch.as_tensor(self.capture.shape if shape is None else shape, dtype=torch.float32)
+        shape = self.capture.shape if self.fits_dir is None else read_shape(self.fits_dir / "shape.json")
+        self.shape = torch.as_tensor(shape, dtype=torch.float32)
         rest = self._shadow(np.zeros((len(self.body.pose_joints), 3), np.float32))
         self.layout: BakeLayout = prepare_layout(
             Mesh(rest, self.body.faces, self.body.uv, self.body.uv_faces), config, self.body.valid_faces
@@ -91,7 +103,9 @@ class _Baker:
 
     def fit(self, frame: int) -> FrameFit:
         """The fit this bake uses for ``frame``."""
-        return self._true_fit(frame) if self.true_fits else self.capture.fits[frame]
+        if self.fits_dir is None:
+            return self.capture.fits[frame]
+        return read_fit(self.fits_dir / f"{frame_name(frame)}.json")
 
     def _bake(self, frame: int) -> dict[str, Any]:
         fit = self.fit(frame)
@@ -147,9 +161,11 @@ def _from_root_frame(points: np.ndarray, fit: FrameFit) -> np.ndarray:
 _worker: dict[str, _Baker] = {}
 
 
-def _init_worker(capture_dir: Path, out: Path, config: BakeConfig, true_fits: bool) -> None:
+def _init_worker(
+    capture_dir: Path, out: Path, config: BakeConfig, true_fits: bool, fits: Path | None
+) -> None:
     torch.set_num_threads(1)
-    _worker["baker"] = _Baker(capture_dir, out, config, true_fits)
+    _worker["baker"] = _Baker(capture_dir, out, config, true_fits, fits)
 
 
 def _bake_in_worker(frame: int) -> dict[str, Any]:
@@ -166,7 +182,7 @@ def _bake_many(baker: _Baker, frames: Sequence[int], workers: int) -> dict[int, 
                 todo,
                 workers,
                 _init_worker,
-                (baker.capture.root, baker.out, baker.config, baker.true_fits),
+                (baker.capture.root, baker.out, baker.config, baker.true_fits, baker.refined_fits),
             )
         )
     else:
@@ -186,13 +202,14 @@ def bake_capture(
     workers: int = 1,
     select: SelectConfig | None = None,
     true_fits: bool = False,
+    fits: str | Path | None = None,
 ) -> dict[str, Any]:
     """Bake a capture folder into ``out`` (layout in the module docstring); returns ``bake.json``'s data.
 
     ``frames`` is "all", "selected" (pose selection with bake on demand, ``select`` its settings) or a
-    list of frame indices; ``true_fits`` see :class:`_Baker`."""
+    list of frame indices; ``true_fits`` and ``fits`` (a folder of refined fits) see :class:`_Baker`."""
     out = Path(out)
-    baker = _Baker(Path(capture_dir), out, config, true_fits)
+    baker = _Baker(Path(capture_dir), out, config, true_fits, None if fits is None else Path(fits))
     capture = baker.capture
     select = select or SelectConfig()
     selection: Selection | None = None
@@ -213,7 +230,7 @@ def bake_capture(
         "capture": str(capture.root),
         "body_model": capture.body_model,
         "config": asdict(config),
-        "fits": "true" if true_fits else "provided",
+        "fits": "true" if true_fits else "provided" if fits is None else str(fits),
         "frames": chosen,
         "failed": failed,
         "mean_confidence": float(np.mean([s["mean_confidence"] for s in good])) if good else None,
