@@ -210,9 +210,10 @@ def fit_cmd(
                f"{summary['mean_seconds']:.1f} s per frame")  # fmt: skip
     if "truth" in summary:
         t = summary["truth"]
-        typer.echo(f"against the ground truth: mean vertex error {t['vertex_error_mean_mm_before']:.2f} -> "
-                   f"{t['vertex_error_mean_mm_after']:.2f} mm, joint angle error "
-                   f"{t['joint_angle_error_deg_before']:.3f} -> {t['joint_angle_error_deg_after']:.3f}°")  # fmt: skip
+        typer.echo(f"against the ground truth: mean vertex error {t['vertex_error_mean_mm_before']:.2f} "
+                   f"-> {t['vertex_error_mean_mm_after']:.2f} mm, joint angle error "
+                   f"{t['joint_angle_error_deg_before']:.3f} -> "
+                   f"{t['joint_angle_error_deg_after']:.3f}°")  # fmt: skip
 
 
 @app.command("bake")
