@@ -1,0 +1,151 @@
+"""Fit refinement: a known pose recovered from the body's own (offset) surface, the tiny synthetic
+capture's fits brought closer to its truth, resume, failures, bad input, and the bake using the fits."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from avh.bake.frame import BakeConfig
+from avh.bake.stage import bake_capture
+from avh.capture.layout import FrameFit, read_capture, read_fit
+from avh.errors import AvhError
+from avh.fit import stage
+from avh.fit.refine import FitConfig, FitError, ScanTarget, _kernel, posed_vertices, refine
+from avh.fit.stage import fit_capture
+from avh.geometry.mesh import Mesh, vertex_normals
+
+
+def _pose(seed: int, degrees: float) -> np.ndarray:
+    return np.radians(np.random.default_rng(seed).normal(0.0, degrees, (23, 3))).astype(np.float32)
+
+
+def test_kernel_ignores_clothes_room_and_penalises_both_sides():
+    config = FitConfig(clothes_tolerance=0.01, kernel_scale=0.01)
+    r = torch.tensor([-0.005, 0.0, -0.01, 0.01, -0.02, 1.0], dtype=torch.float64)
+    k = _kernel(r, config)
+    assert k[:3].abs().max() == 0  # inside the clothes' room: free
+    assert k[3] == pytest.approx(0.5) and k[4] == pytest.approx(0.5)  # 1 cm beyond either side: half
+    assert 0.99 < k[5] < 1  # far outliers saturate
+
+
+def test_a_perturbed_pose_is_recovered_from_the_offset_body_surface(anny_body):
+    body = anny_body
+    shape = body.default_shape().numpy()
+    placement = np.array([0.1, -0.05, 0.3], np.float32), np.array([0.2, -0.1, 0.05], np.float32)
+    truth = FrameFit(_pose(0, 12.0), *placement)
+    true_vertices = posed_vertices(body, truth, shape)
+    faces = body.faces[body.valid_faces]
+    clothed = true_vertices + 0.005 * vertex_normals(true_vertices, faces)  # clothes 5 mm thick
+    target = ScanTarget.from_mesh(Mesh(clothed, faces), 5000)
+    start = FrameFit(
+        truth.pose + _pose(1, 2.0),
+        truth.global_rotation + np.radians([0.5, -0.5, 0.5]).astype(np.float32),
+        truth.translation + np.array([0.006, -0.004, 0.005], np.float32),
+    )
+    result = refine(body, [start], [target], shape, FitConfig(rounds=3))
+    before = np.linalg.norm(posed_vertices(body, start, shape) - true_vertices, axis=1).mean()
+    after = np.linalg.norm(posed_vertices(body, result.fits[0], shape) - true_vertices, axis=1).mean()
+    assert before > 0.015 and after < before / 5, (before, after)
+    assert result.residual_after[0] < result.residual_before[0]
+
+
+@pytest.fixture(scope="module")
+def fitted(tiny_capture, tmp_path_factory):
+    capture, _ = tiny_capture
+    out = tmp_path_factory.mktemp("fit")
+    return capture, out, fit_capture(capture, out, FitConfig(shape_frames=4))
+
+
+def test_refined_fits_are_closer_to_the_truth(fitted):
+    capture, out, summary = fitted
+    assert summary["frames"] == list(range(6))
+    truth = summary["truth"]
+    assert truth["vertex_error_mean_mm_after"] < 0.7 * truth["vertex_error_mean_mm_before"], truth
+    assert truth["vertex_error_p95_mm_after"] < truth["vertex_error_p95_mm_before"]
+    shape = summary["shape"]
+    broken = read_capture(capture).broken_frames
+    assert shape["refined"] and shape["frames"] == [f for f in range(6) if f not in broken]
+    assert shape["truth"]["rest_vertex_error_mm_after"] < 0.8 * shape["truth"]["rest_vertex_error_mm_before"]
+    for f in range(6):  # every frame has a fit in the capture's format, and a record
+        read_fit(out / f"{f:06d}.json")
+        record = summary["per_frame"][str(f)]
+        assert record["ok"] and record["seconds"] > 0
+        if record["refined"]:
+            assert record["residual_after"] < record["residual_before"]
+    written = json.loads((out / "fit.json").read_text())
+    assert written["config"]["shape_frames"] == 4 and written["truth"] == pytest.approx(truth)
+
+
+def test_a_rerun_skips_finished_frames(fitted, monkeypatch):
+    capture, out, summary = fitted
+    (out / "stats" / "000003.json").unlink()
+
+    def only_frame_3(body, fits, targets, shape, config, refine_shape=False):
+        assert not refine_shape and len(fits) == 1  # the shape is read back, not estimated again
+        calls.append(fits[0])
+        return refine(body, fits, targets, shape, config)
+
+    calls: list[FrameFit] = []
+    monkeypatch.setattr(stage, "refine", only_frame_3)
+    again = fit_capture(capture, out, FitConfig(shape_frames=4))
+    assert len(calls) == 1 and np.allclose(calls[0].pose, read_capture(capture).fits[3].pose)
+    assert again["per_frame"]["0"] == summary["per_frame"]["0"]
+
+
+def test_a_failed_or_worse_refinement_keeps_the_provided_fit(tiny_capture, tmp_path, monkeypatch):
+    capture, _ = tiny_capture
+    provided = read_capture(capture).fits
+
+    def fails(body, fits, targets, shape, config, refine_shape=False):
+        if refine_shape:
+            return refine(body, fits, targets, shape, FitConfig(rounds=0))
+        raise FitError("no luck")
+
+    monkeypatch.setattr(stage, "refine", fails)
+    summary = fit_capture(capture, tmp_path, FitConfig(shape_frames=1), frames=[1])
+    assert summary["kept_provided"] == {1: "no luck"} and not summary["per_frame"]["1"]["ok"]
+    assert np.allclose(read_fit(tmp_path / "000001.json").pose, provided[1].pose, atol=1e-6)
+
+    def worse(body, fits, targets, shape, config, refine_shape=False):
+        result = refine(body, fits, targets, shape, FitConfig(rounds=0))
+        result.residual_after = [r + 1 for r in result.residual_before]
+        result.fits = [FrameFit(f.pose + 0.1, f.global_rotation, f.translation) for f in fits]
+        return result
+
+    monkeypatch.setattr(stage, "refine", worse)
+    summary = fit_capture(capture, tmp_path, FitConfig(shape_frames=1), frames=[2])
+    assert "did not lower" in summary["kept_provided"][2]
+    assert np.allclose(read_fit(tmp_path / "000002.json").pose, provided[2].pose, atol=1e-6)
+    shape = json.loads((tmp_path / "stats" / "shape.json").read_text())
+    assert not shape["refined"] and "kept the provided" in shape["reason"]
+
+
+def test_bad_input_names_the_file(tiny_capture, tmp_path):
+    with pytest.raises(AvhError, match="nowhere"):
+        fit_capture(tmp_path / "nowhere", tmp_path / "out", FitConfig())
+    capture, _ = tiny_capture
+    copy = tmp_path / "capture"
+    shutil.copytree(capture, copy)
+    for p in (copy / "scans" / "000002").iterdir():
+        p.unlink()
+    with pytest.raises(AvhError, match="000002"):
+        fit_capture(copy, tmp_path / "out", FitConfig())
+    with pytest.raises(AvhError, match="no frame"):
+        fit_capture(capture, tmp_path / "out", FitConfig(), frames=[99])
+
+
+def test_the_bake_uses_the_refined_fits(fitted, tmp_path):
+    capture, out, _ = fitted
+    refined = bake_capture(capture, tmp_path / "refined", BakeConfig(resolution=64), frames=[0], fits=out)
+    assert refined["fits"] == str(out)
+    provided = bake_capture(capture, tmp_path / "provided", BakeConfig(resolution=64), frames=[0])
+    assert provided["fits"] == "provided"
+    ours, theirs = (json.loads((tmp_path / n / "metrics.json").read_text())["overall"]
+                    for n in ("refined", "provided"))  # fmt: skip
+    assert ours["surface_error_mean_mm"] < theirs["surface_error_mean_mm"]
+    assert ours["psnr_confident_db"] > theirs["psnr_confident_db"]
+    with pytest.raises(AvhError, match="exclude"):
+        bake_capture(capture, tmp_path / "both", BakeConfig(resolution=64), true_fits=True, fits=out)
