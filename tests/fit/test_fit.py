@@ -120,7 +120,7 @@ def test_a_failed_or_worse_refinement_keeps_the_provided_fit(tiny_capture, tmp_p
     assert "did not lower" in summary["kept_provided"][2]
     assert np.allclose(read_fit(tmp_path / "000002.json").pose, provided[2].pose, atol=1e-6)
     shape = json.loads((tmp_path / "stats" / "shape.json").read_text())
-    assert not shape["refined"] and "kept the provided" in shape["reason"]
+    assert not shape["refined"] and "kept the provided shape" in shape["reason"]
 
 
 def test_bad_input_names_the_file(tiny_capture, tmp_path):

@@ -127,16 +127,20 @@ def _fit_shape(fitter: _Fitter) -> np.ndarray:
     start = time.perf_counter()
     shape = capture.shape
     if frames:
-        targets = [fitter.target(f) for f in frames]
-        result = refine(fitter.body, [capture.fits[f] for f in frames], targets, capture.shape, config, True)
-        before, after = float(np.mean(result.residual_before)), float(np.mean(result.residual_after))
-        kept = after < before
-        record.update(refined=kept, residual_before=before, residual_after=after,
-                      iterations=result.iterations)  # fmt: skip
-        if kept:
-            shape = result.shape
+        fits = [capture.fits[f] for f in frames]
+        try:
+            result = refine(fitter.body, fits, [fitter.target(f) for f in frames], shape, config, True)
+        except AvhError as exc:  # FitError included
+            record.update(refined=False, reason=f"{exc}: kept the provided shape")
         else:
-            record["reason"] = "the shared shape did not lower the data residual: kept the provided one"
+            before, after = float(np.mean(result.residual_before)), float(np.mean(result.residual_after))
+            kept = after < before
+            record.update(refined=kept, residual_before=before, residual_after=after,
+                          iterations=result.iterations)  # fmt: skip
+            if kept:
+                shape = result.shape
+            else:
+                record["reason"] = "the shared shape did not lower the data residual: kept the provided shape"
     record.update(shape=shape, seconds=time.perf_counter() - start)
     if fitter.true_shape is not None:
         record["truth"] = _shape_truth(fitter.body, fitter.true_shape, capture.shape, shape)
