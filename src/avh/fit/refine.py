@@ -17,6 +17,9 @@ the provided pose and shape. The next round relinearises at the result.
 
 from __future__ import annotations
 
+import contextlib
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,7 +156,7 @@ def _rotvec_angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def joint_angle_error_deg(pose: np.ndarray, truth: np.ndarray) -> float:
     """Mean geodesic angle (degrees) between two (J, 3) axis-angle poses."""
     a, b = (torch.as_tensor(p, dtype=torch.float64) for p in (pose, truth))
-    return float(np.degrees(_rotvec_angle(a, b).mean()))
+    return math.degrees(float(_rotvec_angle(a, b).mean()))
 
 
 class _Frame:
@@ -244,6 +247,18 @@ def data_residual(
     return float(matches.cost(torch.as_tensor(v, dtype=torch.float64), config))
 
 
+@contextlib.contextmanager
+def one_thread() -> Iterator[None]:
+    """Run torch on one thread inside the block. The refinement's tensors are small: on the 2-core dev
+    machine with another job running, one frame took 2.0 s on one thread and 25 s on two."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 def refine(
     body: BodyModel,
     fits: list[FrameFit],
@@ -254,6 +269,18 @@ def refine(
 ) -> Result:
     """Refine ``fits`` to their scans ``targets`` with ``shape`` fixed or (``refine_shape``) one shape
     refined jointly for all of them."""
+    with one_thread():
+        return _refine(body, fits, targets, shape, config, refine_shape)
+
+
+def _refine(
+    body: BodyModel,
+    fits: list[FrameFit],
+    targets: list[ScanTarget],
+    shape: np.ndarray,
+    config: FitConfig,
+    refine_shape: bool,
+) -> Result:
     valid = np.unique(body.faces[body.valid_faces])
     frames = [_Frame(fit, target) for fit, target in zip(fits, targets, strict=True)]
     shape0 = torch.as_tensor(shape, dtype=torch.float64)

@@ -43,7 +43,7 @@ from avh.capture.layout import (
 )
 from avh.capture.scan_io import load_scan
 from avh.errors import AvhError
-from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, posed_vertices, refine
+from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, one_thread, posed_vertices, refine
 from avh.parallel import map_frames
 from avh.storage import read_json, write_json
 
@@ -184,8 +184,14 @@ def fit_capture(
     """Refine a capture's fits into ``out`` (layout in the module docstring); returns ``fit.json``'s data.
 
     ``frames`` is "all" or a list of frame indices (the shape step always draws on the whole capture)."""
-    out = Path(out)
-    fitter = _Fitter(Path(capture_dir), out, config, np.zeros(0))
+    with one_thread():
+        return _fit_capture(Path(capture_dir), Path(out), config, frames, workers)
+
+
+def _fit_capture(
+    capture_dir: Path, out: Path, config: FitConfig, frames: str | Sequence[int], workers: int
+) -> dict[str, Any]:
+    fitter = _Fitter(capture_dir, out, config, np.zeros(0))
     capture = fitter.capture
     if frames == "all":
         chosen = list(capture.frames)
