@@ -3,6 +3,8 @@ capture's fits brought closer to its truth, resume, failures, bad input, and the
 
 import json
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -149,3 +151,19 @@ def test_the_bake_uses_the_refined_fits(fitted, tmp_path):
     assert ours["psnr_confident_db"] > theirs["psnr_confident_db"]
     with pytest.raises(AvhError, match="exclude"):
         bake_capture(capture, tmp_path / "both", BakeConfig(resolution=64), true_fits=True, fits=out)
+
+
+def test_the_command_line(tiny_capture, tmp_path):
+    capture, _ = tiny_capture
+
+    def avh(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "avh", "fit", *args], capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+
+    out = avh(str(capture), "--out", str(tmp_path / "fits"), "--frames", "0", "--shape-frames", "0")
+    assert out.returncode == 0, out.stderr
+    assert "1 frames" in out.stdout and "against the ground truth" in out.stdout
+    assert (tmp_path / "fits" / "000000.json").is_file() and (tmp_path / "fits" / "shape.json").is_file()
+    out = avh(str(tmp_path / "nothing"), "--out", str(tmp_path / "x"))
+    assert out.returncode == 2
+    assert out.stderr.strip() == f"avh: error: {tmp_path / 'nothing'}: capture folder not found"

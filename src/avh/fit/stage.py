@@ -126,7 +126,9 @@ def _fit_shape(fitter: _Fitter) -> np.ndarray:
     record: dict[str, Any] = {"frames": frames, "provided": capture.shape}
     start = time.perf_counter()
     shape = capture.shape
-    if frames:
+    if not frames:
+        record.update(refined=False, reason="no shape frames: kept the provided shape")
+    else:
         fits = [capture.fits[f] for f in frames]
         try:
             result = refine(fitter.body, fits, [fitter.target(f) for f in frames], shape, config, True)
