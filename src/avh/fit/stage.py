@@ -51,13 +51,16 @@ log = logging.getLogger("avh.fit")
 
 
 class _Fitter:
-    """What every frame shares: the capture, the body model, the shape, and the truth if there is one."""
+    """What every frame shares: the capture, the body model, the shape (default: the provided one), and
+    the truth if there is one."""
 
-    def __init__(self, capture_dir: Path, out: Path, config: FitConfig, shape: np.ndarray) -> None:
+    def __init__(
+        self, capture_dir: Path, out: Path, config: FitConfig, shape: np.ndarray | None = None
+    ) -> None:
         self.capture: Capture = read_capture(capture_dir)
         self.out = out
         self.config = config
-        self.shape = shape
+        self.shape = self.capture.shape if shape is None else shape
         self.body = load_body(self.capture.body_model)
         gt = self.capture.ground_truth_dir() / "fits"
         self.true_shape = read_shape(gt / "shape.json") if self.capture.has_ground_truth else None
@@ -193,7 +196,7 @@ def fit_capture(
 def _fit_capture(
     capture_dir: Path, out: Path, config: FitConfig, frames: str | Sequence[int], workers: int
 ) -> dict[str, Any]:
-    fitter = _Fitter(capture_dir, out, config, np.zeros(0))
+    fitter = _Fitter(capture_dir, out, config)
     capture = fitter.capture
     if frames == "all":
         chosen = list(capture.frames)
