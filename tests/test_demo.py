@@ -11,6 +11,7 @@ TINY_PRESET = {
     "capture": {"frames": 40, "atlas_res": 256, "triangles": 8_000, "segment_length": 20, "subdivision": 1,
                 "broken_every": 40, "contact_sheet": False, "parallel": False},
     "bake": {"resolution": 32},
+    "fit": {"shape_frames": 3, "rounds": 2},
     "select": {"train": 4, "val": 2, "gap": 1},
     "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32, "base": "mean"},
     "train": {"epochs": 2, "batch_size": 4, "progress": False, "tensorboard": False},
@@ -33,6 +34,10 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     dataset = json.loads((tmp_path / "bake" / "dataset.json").read_text())
     assert len(dataset["train"]) == 4 and len(dataset["val"]) == 2
     assert {"coverage", "surface_error_mean_mm"} <= set(summary["bake_metrics"])
+    baked = json.loads((tmp_path / "bake" / "bake.json").read_text())["frames"]
+    assert summary["fit"]["frames"] == len(baked) < 40  # only the frames the bake needed were fitted
+    fit = summary["fit"]["truth"]
+    assert fit["vertex_error_mean_mm_after"] < fit["vertex_error_mean_mm_before"]
     model = onnx.load(str(tmp_path / "avatar.onnx"))
     assert model.opset_import[0].version == 15
     for name in ("selected_poses.png", "selection_coverage.png"):

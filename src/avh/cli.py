@@ -230,17 +230,23 @@ def bake_cmd(
     cosine_visibility: Annotated[bool, typer.Option(help="cosine-weighted visibility rays")] = False,
     true_fits: Annotated[bool, typer.Option(help="synthetic captures: bake with the true fits")] = False,
     fits: Annotated[Path | None, typer.Option(help="bake with these fits and shape (avh fit --out)")] = None,
+    refine: Annotated[
+        bool, typer.Option(help="with --fits: refine the frames it bakes into --fits first (avh fit)")
+    ] = False,
 ) -> None:
     """Bake each frame's scan into the body's UV space: texture, displacement, confidence, visibility."""
     from avh.bake.frame import BakeConfig
     from avh.bake.stage import bake_capture
     from avh.config import stage_config
     from avh.dataset.select import SelectConfig
+    from avh.fit.refine import FitConfig
 
     config = stage_config(BakeConfig, "bake", preset, resolution=res,
                           cosine_visibility=cosine_visibility or None)  # fmt: skip
     select = stage_config(SelectConfig, "select", preset, train=train, val=val, gap=gap)
-    summary = bake_capture(capture, out, config, _frames_option(frames), workers, select, true_fits, fits)
+    fit_config = stage_config(FitConfig, "fit", preset) if refine else None
+    summary = bake_capture(capture, out, config, _frames_option(frames), workers, select, true_fits, fits,
+                           fit_config)  # fmt: skip
     typer.echo(f"{out}: {len(summary['frames'])} frames, {len(summary['failed'])} failed, "
                f"mean confidence {summary['mean_confidence'] or 0:.3f}")  # fmt: skip
     if (out / "metrics.json").exists():

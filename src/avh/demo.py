@@ -2,6 +2,7 @@
 
 ```
 OUT/capture/    the synthetic capture (scans, fits, ground truth)        avh capture synth
+OUT/fits/       the refined fits of the frames baked, the shared shape    avh fit (on demand)
 OUT/bake/       maps of the selected frames, selection, dataset, metrics  avh bake --frames selected
 OUT/run/        the trained network, logs, metrics against baselines     avh train, avh evaluate
 OUT/avatar.onnx the network for Unity or a browser                       avh export-onnx
@@ -22,6 +23,8 @@ from avh.capture.layout import read_capture
 from avh.config import stage_config
 from avh.dataset.figures import selection_figures
 from avh.dataset.select import SelectConfig
+from avh.fit.refine import FitConfig
+from avh.fit.stage import frame_records, truth_means
 from avh.storage import read_json, write_json
 
 log = logging.getLogger("avh.demo")
@@ -51,10 +54,17 @@ def run_demo(
     seconds["capture"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    log.info("2/4 pose selection and bake on demand at %d²", bake_config.resolution)
+    log.info("2/4 pose selection; fits refined and frames baked on demand at %d²", bake_config.resolution)
     select = stage_config(SelectConfig, "select", preset, seed=seed)
-    bake = bake_capture(synth.out, out / "bake", bake_config, "selected", workers, select)
-    seconds["bake"] = time.perf_counter() - clock
+    fit_config = stage_config(FitConfig, "fit", preset)
+    bake = bake_capture(synth.out, out / "bake", bake_config, "selected", workers, select, fits=out / "fits",
+                        refine=fit_config)  # fmt: skip
+    seconds["fit_bake"] = time.perf_counter() - clock
+    fits = frame_records(out / "fits")
+    fit_truth = truth_means(fits.values())
+    if fit_truth:
+        before, after = fit_truth["vertex_error_mean_mm_before"], fit_truth["vertex_error_mean_mm_after"]
+        log.info("%d fits refined: mean vertex error %.1f -> %.1f mm (ground truth)", len(fits), before, after)
     selection = read_json(out / "bake" / "selection.json")
     selection_figures(read_capture(synth.out), selection["train"], select.features, out / "figures")
 
@@ -84,6 +94,7 @@ def run_demo(
         "frames": synth.frames,
         "bake": {"frames": len(bake["frames"]), "failed": bake["failed"],
                  "mean_confidence": bake["mean_confidence"]},
+        "fit": {"frames": len(fits), "truth": fit_truth},
         "bake_metrics": read_json(out / "bake" / "metrics.json")["overall"],
         "train": {"epochs": result.epochs, "best_val_loss": result.best_val_loss},
         "evaluation": evaluation["metrics"],

@@ -153,6 +153,21 @@ def test_the_bake_uses_the_refined_fits(fitted, tmp_path):
         bake_capture(capture, tmp_path / "both", BakeConfig(resolution=64), true_fits=True, fits=out)
 
 
+def test_the_bake_refines_only_the_frames_it_needs_on_demand(fitted, tmp_path):
+    capture, out, _ = fitted
+    fits = tmp_path / "fits"
+    config = FitConfig(shape_frames=4)
+    summary = bake_capture(capture, tmp_path / "bake", BakeConfig(resolution=64), frames=[0, 4], fits=fits,
+                           refine=config)  # fmt: skip
+    assert sorted(p.name for p in fits.glob("*.json")) == ["000000.json", "000004.json", "shape.json"]
+    for f in (0, 4):  # the same fits as avh fit's (same shape, same start)
+        ours, theirs = (read_fit(folder / f"{f:06d}.json").pose for folder in (fits, out))
+        np.testing.assert_allclose(ours, theirs, atol=1e-6)
+    assert summary["fits"] == str(fits) and not summary["failed"]
+    with pytest.raises(AvhError, match="--fits"):
+        bake_capture(capture, tmp_path / "x", BakeConfig(resolution=64), frames=[0], refine=config)
+
+
 def test_the_command_line(tiny_capture, tmp_path):
     capture, _ = tiny_capture
 

@@ -36,6 +36,8 @@ from avh.capture.layout import Capture, FrameFit, frame_name, read_capture, read
 from avh.capture.scan_io import load_scan
 from avh.dataset.select import SelectConfig, Selection, select_frames
 from avh.errors import AvhError
+from avh.fit.refine import FitConfig
+from avh.fit.stage import Fitter, fit_shape
 from avh.geometry.mesh import Mesh
 from avh.parallel import map_frames
 from avh.storage import read_json, write_json
@@ -48,7 +50,9 @@ class _Baker:
 
     ``true_fits`` bakes with a synthetic capture's true fits and shape (``ground_truth/fits``) instead
     of the provided, perturbed ones: the metrics then measure the bake alone, without the fit's error.
-    ``fits`` bakes with the fits and shape in that folder (``avh fit``'s output, the capture's layout)."""
+    ``fits`` bakes with the fits and shape in that folder (``avh fit``'s output, the capture's layout);
+    with ``refine`` too, a frame whose fit is not in the folder yet is refined into it first (the shared
+    shape on the first use), so that only the frames a bake needs are fitted."""
 
     def __init__(
         self,
@@ -57,18 +61,26 @@ class _Baker:
         config: BakeConfig,
         true_fits: bool = False,
         fits: Path | None = None,
+        refine: FitConfig | None = None,
     ) -> None:
         self.capture: Capture = read_capture(capture_dir)
         self.out = out
         self.config = config
         self.true_fits = true_fits
-        self.refined_fits = fits
+        self.fits_folder = fits
         if true_fits and not self.capture.has_ground_truth:
             raise AvhError(f"{self.capture.root}: --true-fits needs a synthetic capture's ground truth")
         if true_fits and fits is not None:
             raise AvhError("--true-fits and --fits exclude each other")
         self.fits_dir = self.capture.ground_truth_dir() / "fits" if true_fits else fits
         self.body: BodyModel = load_body(self.capture.body_model)
+        self.refine = refine
+        self.fitter: Fitter | None = None
+        if refine is not None:
+            if fits is None:
+                raise AvhError("fitting frames on demand needs a folder for the fits (--fits)")
+            self.fitter = Fitter(capture_dir, fits, refine, body=self.body)
+            self.fitter.shape = fit_shape(self.fitter)
         shape = self.capture.shape if self.fits_dir is None else read_shape(self.fits_dir / "shape.json")
         self.shape = torch.as_tensor(shape, dtype=torch.float32)
         rest = self._shadow(np.zeros((len(self.body.pose_joints), 3), np.float32))
@@ -105,7 +117,16 @@ class _Baker:
         """The fit this bake uses for ``frame``."""
         if self.fits_dir is None:
             return self.capture.fits[frame]
-        return read_fit(self.fits_dir / f"{frame_name(frame)}.json")
+        path = self.fits_dir / f"{frame_name(frame)}.json"
+        if self.fitter is not None and not path.exists():
+            self.fitter.fit(frame)
+        return read_fit(path)
+
+    def selection_pose(self, frame: int) -> np.ndarray:
+        """The pose that pose selection clusters: the used fit's, or the provided one while fits are
+        refined on demand (refining every frame to select a few would defeat the purpose; the two
+        differ by about a degree per joint)."""
+        return self.capture.fits[frame].pose if self.fitter is not None else self.fit(frame).pose
 
     def _bake(self, frame: int) -> dict[str, Any]:
         fit = self.fit(frame)
@@ -162,10 +183,15 @@ _worker: dict[str, _Baker] = {}
 
 
 def _init_worker(
-    capture_dir: Path, out: Path, config: BakeConfig, true_fits: bool, fits: Path | None
+    capture_dir: Path,
+    out: Path,
+    config: BakeConfig,
+    true_fits: bool,
+    fits: Path | None,
+    refine: FitConfig | None,
 ) -> None:
     torch.set_num_threads(1)
-    _worker["baker"] = _Baker(capture_dir, out, config, true_fits, fits)
+    _worker["baker"] = _Baker(capture_dir, out, config, true_fits, fits, refine)
 
 
 def _bake_in_worker(frame: int) -> dict[str, Any]:
@@ -176,15 +202,8 @@ def _bake_many(baker: _Baker, frames: Sequence[int], workers: int) -> dict[int, 
     """Bake ``frames``, in parallel when ``workers`` > 1, skipping finished ones."""
     todo = [f for f in frames if not (baker.frame_dir(f) / "stats.json").exists()]
     if workers > 1 and len(todo) > 1:
-        done = dict(
-            map_frames(
-                _bake_in_worker,
-                todo,
-                workers,
-                _init_worker,
-                (baker.capture.root, baker.out, baker.config, baker.true_fits, baker.refined_fits),
-            )
-        )
+        args = (baker.capture.root, baker.out, baker.config, baker.true_fits, baker.fits_folder, baker.refine)
+        done = dict(map_frames(_bake_in_worker, todo, workers, _init_worker, args))
     else:
         done = {f: baker.bake(f) for f in todo}
     for f in todo:
@@ -203,13 +222,15 @@ def bake_capture(
     select: SelectConfig | None = None,
     true_fits: bool = False,
     fits: str | Path | None = None,
+    refine: FitConfig | None = None,
 ) -> dict[str, Any]:
     """Bake a capture folder into ``out`` (layout in the module docstring); returns ``bake.json``'s data.
 
     ``frames`` is "all", "selected" (pose selection with bake on demand, ``select`` its settings) or a
-    list of frame indices; ``true_fits`` and ``fits`` (a folder of refined fits) see :class:`_Baker`."""
+    list of frame indices; ``true_fits``, ``fits`` (a folder of refined fits) and ``refine`` (refine
+    the frames it bakes on demand, into ``fits``) see :class:`_Baker`."""
     out = Path(out)
-    baker = _Baker(Path(capture_dir), out, config, true_fits, None if fits is None else Path(fits))
+    baker = _Baker(Path(capture_dir), out, config, true_fits, None if fits is None else Path(fits), refine)
     capture = baker.capture
     select = select or SelectConfig()
     selection: Selection | None = None
@@ -248,7 +269,7 @@ def bake_capture(
 def _select(baker: _Baker, config: SelectConfig, workers: int) -> Selection:
     """Pose selection whose quality filter bakes each frame it asks about (first candidates in parallel)."""
     capture = baker.capture
-    poses = np.stack([baker.fit(f).pose for f in capture.frames])
+    poses = np.stack([baker.selection_pose(f) for f in capture.frames])
 
     def prefetch(candidates: list[int]) -> None:
         _bake_many(baker, candidates, workers)

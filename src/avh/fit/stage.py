@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -50,18 +50,23 @@ from avh.storage import read_json, write_json
 log = logging.getLogger("avh.fit")
 
 
-class _Fitter:
+class Fitter:
     """What every frame shares: the capture, the body model, the shape (default: the provided one), and
     the truth if there is one."""
 
     def __init__(
-        self, capture_dir: Path, out: Path, config: FitConfig, shape: np.ndarray | None = None
+        self,
+        capture_dir: Path,
+        out: Path,
+        config: FitConfig,
+        shape: np.ndarray | None = None,
+        body: BodyModel | None = None,
     ) -> None:
         self.capture: Capture = read_capture(capture_dir)
         self.out = out
         self.config = config
         self.shape = self.capture.shape if shape is None else shape
-        self.body = load_body(self.capture.body_model)
+        self.body = load_body(self.capture.body_model) if body is None else body
         gt = self.capture.ground_truth_dir() / "fits"
         self.true_shape = read_shape(gt / "shape.json") if self.capture.has_ground_truth else None
 
@@ -76,6 +81,10 @@ class _Fitter:
         """Refine one frame (or read its finished record); a failure keeps the provided fit."""
         if self.stats_path(frame).exists():
             return read_json(self.stats_path(frame))
+        with one_thread():
+            return self._fit(frame)
+
+    def _fit(self, frame: int) -> dict[str, Any]:
         start = time.perf_counter()
         provided = self.capture.fits[frame]
         record: dict[str, Any] = {"frame": frame}
@@ -119,7 +128,7 @@ def shape_frames(capture: Capture, count: int) -> list[int]:
     return [good[i] for i in sorted(set(picks.tolist()))]
 
 
-def _fit_shape(fitter: _Fitter) -> np.ndarray:
+def fit_shape(fitter: Fitter) -> np.ndarray:
     """The shared shape (refined on a few frames, or read from a previous run), written to OUT."""
     capture, config, out = fitter.capture, fitter.config, fitter.out
     path = out / "shape.json"
@@ -167,12 +176,12 @@ def _shape_truth(
     return out
 
 
-_worker: dict[str, _Fitter] = {}
+_worker: dict[str, Fitter] = {}
 
 
 def _init_worker(capture_dir: Path, out: Path, config: FitConfig, shape: np.ndarray) -> None:
     torch.set_num_threads(1)
-    _worker["fitter"] = _Fitter(capture_dir, out, config, shape)
+    _worker["fitter"] = Fitter(capture_dir, out, config, shape)
 
 
 def _fit_in_worker(frame: int) -> dict[str, Any]:
@@ -196,7 +205,7 @@ def fit_capture(
 def _fit_capture(
     capture_dir: Path, out: Path, config: FitConfig, frames: str | Sequence[int], workers: int
 ) -> dict[str, Any]:
-    fitter = _Fitter(capture_dir, out, config)
+    fitter = Fitter(capture_dir, out, config)
     capture = fitter.capture
     if frames == "all":
         chosen = list(capture.frames)
@@ -205,7 +214,7 @@ def _fit_capture(
         unknown = sorted(set(chosen) - set(capture.frames))
         if unknown:
             raise AvhError(f"{capture.root}: no frame(s) {unknown} in the capture")
-    fitter.shape = _fit_shape(fitter)
+    fitter.shape = fit_shape(fitter)
     todo = [f for f in chosen if not fitter.stats_path(f).exists()]
     if workers > 1 and len(todo) > 1:
         args = (capture.root, out, config, fitter.shape)
@@ -230,8 +239,19 @@ def _fit_capture(
         "mean_seconds": float(np.mean([r["seconds"] for r in records.values()])),
         "per_frame": {str(f): r for f, r in records.items()},
     }
-    truth = [r["truth"] for r in records.values() if "truth" in r]
+    truth = truth_means(records.values())
     if truth:
-        summary["truth"] = {k: float(np.mean([t[k] for t in truth])) for k in truth[0]}
+        summary["truth"] = truth
     write_json(out / "fit.json", summary)
     return summary
+
+
+def truth_means(records: Iterable[dict[str, Any]]) -> dict[str, float]:
+    """The mean of each ground-truth figure over frame records (empty without ground truth)."""
+    truth = [r["truth"] for r in records if "truth" in r]
+    return {k: float(np.mean([t[k] for t in truth])) for k in truth[0]} if truth else {}
+
+
+def frame_records(out: str | Path) -> dict[int, dict[str, Any]]:
+    """The per-frame records of the frames refined into ``out`` so far."""
+    return {int(p.stem): read_json(p) for p in sorted((Path(out) / "stats").glob("[0-9]*.json"))}
