@@ -64,7 +64,7 @@ def run_demo(
     fit_truth = truth_means(fits.values())
     if fit_truth:
         before, after = fit_truth["vertex_error_mean_mm_before"], fit_truth["vertex_error_mean_mm_after"]
-        log.info("%d fits refined: mean vertex error %.1f -> %.1f mm (ground truth)", len(fits), before, after)
+        log.info("%d fits refined: vertex error %.1f -> %.1f mm (truth)", len(fits), before, after)
     selection = read_json(out / "bake" / "selection.json")
     selection_figures(read_capture(synth.out), selection["train"], select.features, out / "figures")
 
