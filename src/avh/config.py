@@ -24,7 +24,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "cpu": {
         "bake": {"resolution": 256},
         "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256, "base": "mean"},
-        "train": {"epochs": 100, "batch_size": 8, "lr": 0.00131, "gamma": 0.99},
+        "train": {"epochs": 150, "batch_size": 8, "lr": 0.00131, "gamma": 0.99},
         "select": {"train": 60, "val": 10, "gap": 3},
         "capture": {"frames": 300, "atlas_res": 1024, "triangles": 40_000},
     },
