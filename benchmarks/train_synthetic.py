@@ -2,10 +2,11 @@
 bake folder), train one run per output base, evaluate each on the validation frames and against the
 ground truth of held-out frames. Prints one table row per predictor and run.
 
-    PYTHONPATH=src python benchmarks/train_synthetic.py --capture CAPTURE [--bake DIR] [--true-fits]
-        [--train 60 --val 10 --gap 3] [--epochs 100] [--bases constant,mean] [--out DIR]
+    PYTHONPATH=src python benchmarks/train_synthetic.py --capture CAPTURE [--fits provided|true|refined]
+        [--train 60 --val 10 --gap 3] [--epochs N] [--bases constant,mean] [--out DIR]
 
-Defaults are the ``cpu`` preset's (256² bake, 128² network, fc 16, latent 128).
+Defaults are the ``cpu`` preset's (256² bake, 128² network, fc 16, latent 128, 150 epochs, fits refined
+on demand as in the demo).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from avh.bake.frame import BakeConfig
 from avh.bake.stage import bake_capture
 from avh.config import PRESETS, stage_config
 from avh.dataset.select import SelectConfig
+from avh.fit.refine import FitConfig
 from avh.model.evaluate import evaluate_run
 from avh.model.network import ModelConfig
 from avh.model.train import TrainConfig, train_folder
@@ -28,8 +30,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--capture", type=Path, required=True)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/out/train_synthetic"))
-    parser.add_argument("--bake", type=Path, default=None, help="bake folder to reuse (default: OUT/bake)")
-    parser.add_argument("--true-fits", action="store_true", help="bake with the true fits")
+    parser.add_argument("--fits", choices=("provided", "true", "refined"), default="refined",
+                        help="bake with the provided, the true or the refined fits (refined on demand)")
     parser.add_argument("--train", type=int, default=select["train"])
     parser.add_argument("--val", type=int, default=select["val"])
     parser.add_argument("--gap", type=int, default=select["gap"])
@@ -38,17 +40,19 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
 
-    bake = args.bake or args.out / "bake"
+    bake = args.out / f"bake_{args.fits}_{args.train}"
     start = time.perf_counter()
     selection = SelectConfig(train=args.train, val=args.val, gap=args.gap)
+    refined = args.fits == "refined"
     bake_capture(args.capture, bake, stage_config(BakeConfig, "bake", "cpu"), "selected", args.workers,
-                 selection, true_fits=args.true_fits)  # fmt: skip
-    print(f"bake/selection: {time.perf_counter() - start:.0f} s ({args.train} + {args.val} frames, "
-          f"gap {args.gap}, {'true' if args.true_fits else 'provided'} fits)")  # fmt: skip
+                 selection, true_fits=args.fits == "true", fits=args.out / "fits" if refined else None,
+                 refine=stage_config(FitConfig, "fit", "cpu") if refined else None)  # fmt: skip
+    print(f"fit/bake/selection: {time.perf_counter() - start:.0f} s ({args.train} + {args.val} frames, "
+          f"gap {args.gap}, {args.fits} fits)")  # fmt: skip
     print("| run | seconds | best epoch | predictor | val PSNR (dB) | val mm | truth PSNR (dB) | truth mm |")
     print("|---|---|---|---|---|---|---|---|")
     for base in args.bases.split(","):
-        run = args.out / f"run_{base}_{args.train}_{'true' if args.true_fits else 'provided'}"
+        run = args.out / f"run_{base}_{args.train}_{args.fits}"
         model = stage_config(ModelConfig, "model", "cpu", base=base)
         config = stage_config(TrainConfig, "train", "cpu", epochs=args.epochs, device="cpu", progress=False,
                               tensorboard=False)  # fmt: skip
