@@ -7,10 +7,13 @@ texel map), and keeps it in module state; ``fn`` then only receives the frame.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
+
+import torch
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -42,3 +45,16 @@ def map_frames(
         futures = {pool.submit(fn, frame): frame for frame in frames}
         for future in as_completed(futures):
             yield futures[future], future.result()
+
+
+@contextlib.contextmanager
+def one_thread() -> Iterator[None]:
+    """Run torch on one thread inside the block, for small tensors: on the shared 2-core dev machine two
+    OpenMP threads made the registration's sparse products 18× slower (5.4 ms vs 0.3 ms) and a fit
+    refinement 12× slower (25 s vs 2 s a frame)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)

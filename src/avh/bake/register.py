@@ -17,9 +17,8 @@ started (a Gauss–Newton step).
 
 from __future__ import annotations
 
-import contextlib
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +27,7 @@ import torch
 
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import interpolate, normalize, uniform_laplacian, vertex_normals
+from avh.parallel import one_thread
 
 
 @dataclass
@@ -84,18 +84,6 @@ def _smoothness(laplacian: sp.csr_matrix, normals: np.ndarray) -> torch.Tensor:
         )
 
 
-@contextlib.contextmanager
-def _single_thread() -> Iterator[None]:
-    """Run torch on one thread: for these small sparse products, two OpenMP threads on a shared
-    2-core machine were 18× slower (5.4 ms vs 0.3 ms per product)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 class _Correspondences:
     def __init__(
         self, scan: RayEngine, scan_faces: np.ndarray, scan_normals: np.ndarray, cfg: RegisterConfig
@@ -126,7 +114,7 @@ def register(
     p = np.asarray(vertices, np.float32)
     n = vertex_normals(p, faces)
     lap = laplacian if laplacian is not None else uniform_laplacian(faces, len(p))
-    with _single_thread():
+    with one_thread():
         return _register(p, n, lap, _Correspondences(scan, scan_faces, scan_normals, cfg), cfg)
 
 

@@ -17,9 +17,7 @@ the provided pose and shape. The next round relinearises at the result.
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +29,7 @@ from avh.capture.layout import FrameFit
 from avh.errors import AvhError
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import Mesh, vertex_normals
+from avh.parallel import one_thread
 
 
 @dataclass
@@ -245,18 +244,6 @@ def data_residual(
     valid = np.unique(body.faces[body.valid_faces])
     matches = _Correspondences(body, valid, v, target, config)
     return float(matches.cost(torch.as_tensor(v, dtype=torch.float64), config))
-
-
-@contextlib.contextmanager
-def one_thread() -> Iterator[None]:
-    """Run torch on one thread inside the block. The refinement's tensors are small: on the 2-core dev
-    machine with another job running, one frame took 2.0 s on one thread and 25 s on two."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 def refine(

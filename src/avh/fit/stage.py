@@ -43,8 +43,8 @@ from avh.capture.layout import (
 )
 from avh.capture.scan_io import load_scan
 from avh.errors import AvhError
-from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, one_thread, posed_vertices, refine
-from avh.parallel import map_frames
+from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, posed_vertices, refine
+from avh.parallel import map_frames, one_thread
 from avh.storage import read_json, write_json
 
 log = logging.getLogger("avh.fit")
@@ -81,10 +81,6 @@ class Fitter:
         """Refine one frame (or read its finished record); a failure keeps the provided fit."""
         if self.stats_path(frame).exists():
             return read_json(self.stats_path(frame))
-        with one_thread():
-            return self._fit(frame)
-
-    def _fit(self, frame: int) -> dict[str, Any]:
         start = time.perf_counter()
         provided = self.capture.fits[frame]
         record: dict[str, Any] = {"frame": frame}
