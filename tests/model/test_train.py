@@ -75,10 +75,10 @@ def test_bad_checkpoint_raises_avh_error(tmp_path):
         load_model(tmp_path / "x.pt")
 
 
-def test_gpu_options_apply_only_on_cuda():
+def test_autocast_and_compile_apply_only_on_cuda():
     config = TrainConfig(compile=True)
     cpu = runtime(config, torch.device("cpu"))
-    assert not (cpu.autocast or cpu.channels_last or cpu.compile)
+    assert cpu.channels_last and not (cpu.autocast or cpu.compile)
     cuda = runtime(config, torch.device("cuda", 0))
     assert cuda.autocast and cuda.channels_last and cuda.compile
     assert not runtime(TrainConfig(mixed_precision=False), torch.device("cuda")).autocast
