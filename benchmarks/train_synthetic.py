@@ -49,8 +49,9 @@ def main() -> None:
                  refine=stage_config(FitConfig, "fit", "cpu") if refined else None)  # fmt: skip
     print(f"fit/bake/selection: {time.perf_counter() - start:.0f} s ({args.train} + {args.val} frames, "
           f"gap {args.gap}, {args.fits} fits)")  # fmt: skip
-    print("| run | seconds | best epoch | predictor | val PSNR (dB) | val mm | truth PSNR (dB) | truth mm |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| run | seconds | best epoch | predictor | val PSNR (dB) | val mm | held-out PSNR (dB) "
+          "| held-out mm | novel PSNR (dB) | novel mm |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for base in args.bases.split(","):
         run = args.out / f"run_{base}_{args.train}_{args.fits}"
         model = stage_config(ModelConfig, "model", "cpu", base=base)
@@ -61,10 +62,12 @@ def main() -> None:
         seconds = time.perf_counter() - start
         metrics = evaluate_run(run)
         for name, val in metrics["metrics"].items():
-            truth = metrics["truth"]["metrics"][name] if "truth" in metrics else {}
-            print(f"| {base} | {seconds:.0f} | {result.best_epoch + 1} | {name} | {val['psnr_db']:.2f} "
-                  f"| {val['displacement_mm']:.2f} | {truth.get('psnr_db', float('nan')):.2f} "
-                  f"| {truth.get('displacement_mm', float('nan')):.2f} |")  # fmt: skip
+            cells = [f"{val['psnr_db']:.2f} | {val['displacement_mm']:.2f}"]
+            for split in ("truth", "novel"):
+                m = metrics.get(split, {}).get("metrics", {}).get(name, {})
+                nan = float("nan")
+                cells.append(f"{m.get('psnr_db', nan):.2f} | {m.get('displacement_mm', nan):.2f}")
+            print(f"| {base} | {seconds:.0f} | {result.best_epoch + 1} | {name} | {' | '.join(cells)} |")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ from avh.demo import run_demo
 
 TINY_PRESET = {
     "capture": {"frames": 40, "atlas_res": 256, "triangles": 8_000, "segment_length": 20, "subdivision": 1,
-                "broken_every": 40, "contact_sheet": False, "parallel": False},
+                "broken_every": 40, "gt_res": 64, "contact_sheet": False, "parallel": False},
     "bake": {"resolution": 32},
     "fit": {"shape_frames": 3, "rounds": 2},
     "select": {"train": 4, "val": 2, "gap": 1},
@@ -30,7 +30,9 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     truth = json.loads((tmp_path / "run" / "metrics.json").read_text())["truth"]
     assert truth["frames"] and not set(truth["frames"]) & set(dataset_frames(tmp_path, "train"))
     assert summary["evaluation_truth"] == truth["metrics"]
-    assert all(0 < m["displacement_mm"] < 100 and 5 < m["psnr_db"] < 60 for m in truth["metrics"].values())
+    novel = summary["evaluation_novel"]
+    for metrics in (truth["metrics"], novel):
+        assert all(0 < m["displacement_mm"] < 100 and 5 < m["psnr_db"] < 60 for m in metrics.values())
     dataset = json.loads((tmp_path / "bake" / "dataset.json").read_text())
     assert len(dataset["train"]) == 4 and len(dataset["val"]) == 2
     assert {"coverage", "surface_error_mean_mm"} <= set(summary["bake_metrics"])

@@ -112,12 +112,15 @@ def evaluate_cmd(
     truth_frames: Annotated[
         int, typer.Option(help="synthetic captures: held-out frames to compare with the truth (0: none)")
     ] = 48,
+    novel_poses: Annotated[
+        int, typer.Option(help="synthetic captures: poses of a fresh motion to compare with the truth")
+    ] = 48,
 ) -> None:
     """Evaluate a run's best model and two baselines on validation frames (and, on a synthetic capture,
-    against the truth of held-out frames); writes RUN/metrics.json."""
+    against the truth of held-out frames and novel poses); writes RUN/metrics.json."""
     from avh.model.evaluate import evaluate_run, report
 
-    typer.echo(report(evaluate_run(run, dataset, device, truth_frames)))
+    typer.echo(report(evaluate_run(run, dataset, device, truth_frames, novel_poses)))
 
 
 @app.command("sweep")

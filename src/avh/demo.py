@@ -98,7 +98,8 @@ def run_demo(
         "bake_metrics": read_json(out / "bake" / "metrics.json")["overall"],
         "train": {"epochs": result.epochs, "best_val_loss": result.best_val_loss},
         "evaluation": evaluation["metrics"],
-        "evaluation_truth": evaluation["truth"]["metrics"],
+        "evaluation_truth": evaluation["truth"].get("metrics"),
+        "evaluation_novel": evaluation["novel"]["metrics"],
         "seconds": seconds,
     }  # fmt: skip
     write_json(out / "demo.json", summary)

@@ -27,13 +27,19 @@ class Truth:
 
 
 def load_truth(frame_dir: Path, valid_path: Path, resolution: int) -> Truth:
-    """Read ``texture.png`` and ``position.exr`` of a ground-truth frame, resampled to ``resolution``.
+    """Read ``texture.png`` and ``position.exr`` of a ground-truth frame, resampled to ``resolution``."""
+    texture = read_png(frame_dir / "texture.png").astype(np.float32) / 255.0
+    position = read_exr(frame_dir / "position.exr")
+    return resample_truth(texture, position, read_png(valid_path) > 0, resolution)
+
+
+def resample_truth(texture: np.ndarray, position: np.ndarray, valid: np.ndarray, resolution: int) -> Truth:
+    """True maps (texture in [0, 1], position NaN where undefined, ``valid`` texels of the UV layout) at
+    ``resolution``.
 
     Resampling is a normalised area/bilinear filter over the defined texels only, so island borders do
     not blend in undefined values; a texel counts as defined where all its sources were."""
-    texture = read_png(frame_dir / "texture.png").astype(np.float32) / 255.0
-    position = read_exr(frame_dir / "position.exr")
-    defined = (read_png(valid_path) > 0) & np.isfinite(position).all(axis=2)
+    defined = valid & np.isfinite(position).all(axis=2)
     if texture.shape[0] == resolution:
         return Truth(texture, np.where(defined[..., None], position, 0.0), defined)
     interp = cv2.INTER_AREA if texture.shape[0] > resolution else cv2.INTER_LINEAR

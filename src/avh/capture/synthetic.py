@@ -34,6 +34,7 @@ import scipy.ndimage
 import scipy.sparse
 import torch
 
+from avh.bake.metrics import Truth, resample_truth
 from avh.body.anny import AnnyBody
 from avh.body.motion import Motion, write_easymocap
 from avh.capture.appearance import base_color
@@ -46,7 +47,16 @@ from avh.capture.clothing import (
     dress,
     pose_drivers,
 )
-from avh.capture.layout import CAPTURE_FILE, FORMAT, VERSION, FrameFit, frame_name, write_fit, write_shape
+from avh.capture.layout import (
+    CAPTURE_FILE,
+    FORMAT,
+    VERSION,
+    Capture,
+    FrameFit,
+    frame_name,
+    write_fit,
+    write_shape,
+)
 from avh.capture.motion_synth import FPS, SynthMotion, synthesize_motion
 from avh.capture.scan_io import obj_faces_text, obj_uv_text, write_obj
 from avh.capture.subdivide import subdivide
@@ -54,7 +64,7 @@ from avh.errors import AvhError
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import vertex_normals
 from avh.geometry.uv import rasterize_uv, texel_map
-from avh.storage import read_json, write_exr, write_json, write_png
+from avh.storage import read_exr, read_json, write_exr, write_json, write_png
 
 log = logging.getLogger("avh")
 
@@ -202,6 +212,46 @@ class GroundTruth:
         texture = np.zeros((r * r, 3), dtype=np.uint8)
         texture[self.texels[hit]] = _to_uint8(perf.colour(weights, truth.shade))
         return position.reshape(r, r, 3), texture.reshape(r, r, 3)
+
+
+class TruthOracle:
+    """The truth of a synthetic capture's performer in any pose, by running its generator again.
+
+    Built from the capture's recorded settings; :meth:`check` makes sure the generator still makes the
+    capture's stored truth (it would not if the capture was made by another version of avh)."""
+
+    def __init__(self, capture: Capture, body: AnnyBody | None = None) -> None:
+        if not capture.has_ground_truth:
+            raise AvhError(f"{capture.root}: no ground truth (only synthetic captures have one)")
+        self.path = capture.ground_truth_dir() / "ground_truth.json"
+        self.settings = read_json(self.path)["settings"]
+        self.body = body if body is not None else AnnyBody()
+        if capture.body_model != self.body.name:
+            raise AvhError(f"{capture.root}: body model {capture.body_model!r}, not {self.body.name!r}")
+        self.performer = Performer(self.body, int(self.settings["subdivision"]))
+        self.ground_truth = GroundTruth(self.performer, int(self.settings["gt_res"]))
+
+    def maps(self, pose: np.ndarray, resolution: int) -> Truth:
+        """The true maps of ``pose`` (23, 3) at ``resolution``, resampled as the stored truth is."""
+        position, texture = self.ground_truth.maps(self.performer.truth(np.asarray(pose, np.float32)))
+        colour = texture.astype(np.float32) / 255.0
+        return resample_truth(colour, position, self.ground_truth.valid, resolution)
+
+    def motion(self, frames: int, seed: int) -> SynthMotion:
+        """The built-in actions over ``frames`` frames, drawn with ``seed``."""
+        return synthesize_motion(self.body, self.performer.wardrobe.shape, frames, seed)
+
+    def check(self, capture: Capture, frame: int, pose: np.ndarray) -> None:
+        """Raise :class:`AvhError` unless the truth of ``frame`` (in its true ``pose``) is made again."""
+        stored = read_exr(capture.ground_truth_dir(frame) / "position.exr")
+        position, _ = self.ground_truth.maps(self.performer.truth(np.asarray(pose, np.float32)))
+        defined = np.isfinite(stored)
+        same = (defined == np.isfinite(position)).all()
+        if not (same and np.allclose(stored[defined], position[defined], atol=1e-5)):
+            raise AvhError(
+                f"{self.path}: this version of avh does not make the capture's truth again (frame {frame} "
+                "differs); make the capture again to evaluate novel poses"
+            )
 
 
 def _to_uint8(colour: np.ndarray) -> np.ndarray:

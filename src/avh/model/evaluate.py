@@ -4,7 +4,8 @@ Metrics, pooled over all evaluated frames: the training losses (masked MSE), tex
 texels with κ ≥ 0.5, and the mean displacement error (Euclidean, mm) over valid texels with w ≥ 0.5 whose
 target is no outlier. Baselines: the maps of the training frame nearest in pose (Euclidean distance of the
 sin/cos encodings) and the per-texel mean of the training maps (displacement: mean of valid inliers).
-On a synthetic capture the same metrics are also taken against the true maps of held-out frames.
+On a synthetic capture the same metrics are also taken against the true maps of held-out frames and of
+novel poses (:mod:`avh.model.truth`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from avh.dataset.select import SelectConfig
 from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
 from avh.model.losses import avh_loss
 from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
-from avh.model.truth import held_out_frames, truth_dataset
+from avh.model.truth import held_out_frames, novel_dataset, true_poses, truth_dataset
 from avh.storage import read_json, write_json
 
 Predictor = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
@@ -112,13 +113,15 @@ def evaluate_run(
     dataset: str | os.PathLike | None = None,
     device: str = "auto",
     truth_frames: int = 48,
+    novel_poses: int = 48,
 ) -> dict:
     """Evaluate ``run``'s best model on the validation frames of ``dataset`` (default: the one it was
     trained on) and write ``run/metrics.json``.
 
     When the dataset names a capture with ground truth (a synthetic one), the model and the baselines are
     also measured against the true maps (:mod:`avh.model.truth`) of up to ``truth_frames`` held-out
-    frames: those more than the dataset's ``gap`` frames from every training frame."""
+    frames (more than the dataset's ``gap`` frames from every training frame, in a pose no training frame
+    has) and of ``novel_poses`` poses of a fresh motion."""
     from avh.model.distributed import resolve_device
     from avh.model.train import load_model
 
@@ -136,15 +139,22 @@ def evaluate_run(
     }
     index = read_json(dataset / "dataset.json")
     capture_dir = index.get("capture")
-    if truth_frames > 0 and capture_dir is not None and Path(capture_dir).is_dir():
+    if capture_dir is not None and Path(capture_dir).is_dir() and max(truth_frames, novel_poses) > 0:
         capture = read_capture(capture_dir)
         if capture.has_ground_truth:
-            gap = int(index.get("gap", SelectConfig.gap))
-            frames = held_out_frames(capture.frames, splits.train_frames, gap, truth_frames)
             shape = np.asarray(index["shape"], np.float32) if "shape" in index else None
-            truth = truth_dataset(capture, frames, model.resolution, shape).to(where)
-            results["truth"] = {"capture": capture_dir, "gap": gap, "frames": frames,
-                                "metrics": compare(model, train, truth)}  # fmt: skip
+            if truth_frames > 0:
+                gap = int(index.get("gap", SelectConfig.gap))
+                frames = held_out_frames(capture.frames, splits.train_frames, gap, truth_frames,
+                                         true_poses(capture))  # fmt: skip
+                results["truth"] = {"capture": capture_dir, "gap": gap, "frames": frames}
+                if frames:
+                    truth = truth_dataset(capture, frames, model.resolution, shape).to(where)
+                    results["truth"]["metrics"] = compare(model, train, truth)
+            if novel_poses > 0:
+                novel, seed = novel_dataset(capture, novel_poses, model.resolution, shape)
+                results["novel"] = {"capture": capture_dir, "seed": seed, "poses": len(novel),
+                                    "metrics": compare(model, train, novel.to(where))}  # fmt: skip
     write_json(run / "metrics.json", results)
     return results
 
@@ -166,10 +176,16 @@ def markdown_table(metrics: dict[str, dict[str, float]]) -> str:
 def report(results: dict) -> str:
     """:func:`evaluate_run`'s results as Markdown: validation frames, then the truth when there is one."""
     text = f"validation frames {results['frames']} (baked maps)\n\n{markdown_table(results['metrics'])}"
-    if "truth" in results:
+    if "metrics" in results.get("truth", {}):
         truth = results["truth"]
         text += (
-            f"\n\n{len(truth['frames'])} held-out frames (> {truth['gap']} frames from training), "
-            f"against the ground truth\n\n{markdown_table(truth['metrics'])}"
+            f"\n\n{len(truth['frames'])} held-out frames (> {truth['gap']} frames from training, in poses "
+            f"no training frame has), against the ground truth\n\n{markdown_table(truth['metrics'])}"
+        )
+    if "novel" in results:
+        novel = results["novel"]
+        text += (
+            f"\n\n{novel['poses']} novel poses (a fresh motion, seed {novel['seed']}), against the ground "
+            f"truth\n\n{markdown_table(novel['metrics'])}"
         )
     return text
