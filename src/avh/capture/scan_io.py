@@ -132,12 +132,15 @@ def obj_uv_text(uv: np.ndarray) -> str:
     return ("vt %.6f %.6f\n" * len(uv)) % tuple(uv.ravel().tolist())
 
 
-def write_obj(path: Path, vertices: np.ndarray, uv_text: str, faces_text: str, texture_name: str) -> None:
+def write_obj(
+    path: Path, vertices: np.ndarray, uv_text: str, faces_text: str, texture_name: str, material: str = "scan"
+) -> None:
     """Write an OBJ whose ``vt`` and ``f`` lines are given pre-formatted (they stay fixed over a topology
-    segment), with an MTL beside it naming ``texture_name``; both atomically."""
-    material = path.with_suffix(".mtl")
-    with atomic_path(material) as tmp:
-        tmp.write_text(f"newmtl scan\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {texture_name}\n")
+    segment), with an MTL beside it defining ``material`` with the texture ``texture_name``; both
+    atomically."""
+    mtl = path.with_suffix(".mtl")
+    with atomic_path(mtl) as tmp:
+        tmp.write_text(f"newmtl {material}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {texture_name}\n")
     v_text = ("v %.5f %.5f %.5f\n" * len(vertices)) % tuple(vertices.ravel().tolist())
     with atomic_path(path) as tmp:
-        tmp.write_text(f"mtllib {material.name}\nusemtl scan\n" + v_text + uv_text + faces_text)
+        tmp.write_text(f"mtllib {mtl.name}\nusemtl {material}\n" + v_text + uv_text + faces_text)
