@@ -151,6 +151,30 @@ def export_onnx_cmd(
     typer.echo(f"wrote {out}")
 
 
+@app.command("animate")
+def animate_cmd(
+    run: Annotated[Path, typer.Argument(help="run folder written by 'avh train'")],
+    poses: Annotated[Path, typer.Option(help="a fit JSON, or a folder of NNNNNN.json fits (fits/, avh fit)")],
+    out: Annotated[Path, typer.Option(help="folder for the meshes, maps and previews")],
+    subdivide: Annotated[
+        int | None, typer.Option(help="subdivisions of the body mesh (default: as dense as the maps)")
+    ] = None,
+    format: Annotated[str, typer.Option(help="'glb' (glTF, Y up) or 'obj' (+ .mtl, .png)")] = "glb",
+    preview: Annotated[bool, typer.Option(help="render a PNG of each avatar")] = False,
+    device: Annotated[str, typer.Option(help="'auto', 'cpu' or 'cuda'")] = "auto",
+) -> None:
+    """Synthesize the maps of new poses and write each as a textured, displaced mesh."""
+    from avh.model.distributed import resolve_device
+    from avh.synth.stage import AnimateConfig, animate, read_poses
+    from avh.synth.synthesize import load_run
+
+    loaded = load_run(run, resolve_device(device))
+    fits = read_poses(poses, len(loaded.body.pose_joints))
+    summary = animate(loaded, fits, out, AnimateConfig(subdivide=subdivide, format=format, preview=preview))
+    typer.echo(f"{out}: {len(fits)} avatars ({summary['vertices']} vertices, {summary['subdivision_levels']} "
+               f"subdivisions, {summary['resolution']}² maps) in {summary['seconds']:.1f} s")  # fmt: skip
+
+
 @capture_app.command("synth")
 def capture_synth(
     out: Annotated[Path, typer.Option(help="capture folder to write; a rerun resumes it")],
@@ -305,7 +329,7 @@ def demo_cmd(
     model = summary["evaluation"]["model"]
     typer.echo(f"{out}: done in {sum(summary['seconds'].values()) / 60:.1f} min; validation PSNR "
                f"{model['psnr_db']:.2f} dB, displacement error {model['displacement_mm']:.2f} mm; "
-               f"network in {out / 'avatar.onnx'}")  # fmt: skip
+               f"network in {out / 'avatar.onnx'}; avatars in {out / 'animation'}")  # fmt: skip
 
 
 def main() -> None:

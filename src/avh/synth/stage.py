@@ -1,0 +1,126 @@
+"""``avh animate``: a trained run's avatar in new poses, one textured, displaced mesh per pose.
+
+```
+OUT/NAME.glb                     the avatar (--format obj: NAME.obj + NAME.mtl + NAME.png)
+OUT/maps/NAME/texture.png        the synthesized maps (as a bake's frame folder names them)
+OUT/maps/NAME/displacement.exr
+OUT/previews/NAME.png            a ray-cast front view (--preview)
+OUT/animate.json                 run, map resolution, subdivision levels, per pose its files
+```
+NAME is the pose file's name without ``.json`` (a frame's fit: its 6-digit frame index).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from avh.capture.layout import FrameFit, read_fit
+from avh.errors import AvhError
+from avh.render.raycast import framing_camera, render
+from avh.storage import write_json, write_png
+from avh.synth.avatar import avatar_layout, build_avatar
+from avh.synth.export import write_glb, write_maps, write_obj_files
+from avh.synth.synthesize import Run, load_run, synthesize
+
+FORMATS = ("glb", "obj")
+
+
+@dataclass
+class AnimateConfig:
+    """Settings of ``avh animate``."""
+
+    subdivide: int | None = None
+    """Midpoint subdivisions of the body mesh (default: about as many vertices as the maps have valid
+    texels, :func:`avh.synth.avatar.default_levels`)."""
+    format: str = "glb"
+    """'glb' or 'obj'."""
+    preview: bool = False
+    """Render a PNG of each avatar."""
+    preview_height: int = 384
+    """Height of a preview in pixels (width 0.6 × height)."""
+    batch_size: int = 8
+    """Poses the network runs on at once."""
+
+
+def read_poses(path: str | os.PathLike, n_joints: int) -> dict[str, FrameFit]:
+    """The fits in ``path``: one fit JSON (a capture's ``fits/NNNNNN.json`` format), or every frame fit
+    (``NNNNNN.json``) of a folder such as a capture's ``fits/`` or ``avh fit``'s output. Each pose must
+    have ``n_joints`` joints; every problem raises :class:`AvhError` naming the file."""
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(p for p in path.glob("*.json") if p.stem.isdigit())
+        if not files:
+            raise AvhError(f"{path}: no fit files (NNNNNN.json) in the folder")
+    elif path.is_file():
+        files = [path]
+    else:
+        raise AvhError(f"{path}: pose file or folder not found")
+    fits = {}
+    for file in files:
+        fit = read_fit(file)
+        if fit.pose.shape != (n_joints, 3):
+            raise AvhError(f"{file}: 'pose' has {len(fit.pose)} joints, the run's body {n_joints}")
+        fits[file.stem] = fit
+    return fits
+
+
+def animate(
+    run: str | os.PathLike | Run,
+    poses: dict[str, FrameFit],
+    out: str | os.PathLike,
+    config: AnimateConfig | None = None,
+    device: str = "cpu",
+) -> dict:
+    """Write the avatar of each of ``poses`` (name → fit) into ``out`` (module docstring); returns the
+    summary written to ``out/animate.json``."""
+    cfg = config or AnimateConfig()
+    if cfg.format not in FORMATS:
+        raise AvhError(f"format must be one of {', '.join(FORMATS)}, got {cfg.format!r}")
+    if not poses:
+        raise AvhError("no poses to animate")
+    run = run if isinstance(run, Run) else load_run(run, device)
+    n_joints = len(run.body.pose_joints)
+    for name, fit in poses.items():
+        if np.shape(fit.pose) != (n_joints, 3):
+            raise AvhError(f"pose {name!r} has shape {np.shape(fit.pose)}, the body takes ({n_joints}, 3)")
+    out = Path(out)
+    start = time.perf_counter()
+    layout = avatar_layout(run.body, run.resolution, cfg.subdivide)
+    names = list(poses)
+    records: dict[str, dict[str, str]] = {}
+    for first in range(0, len(names), cfg.batch_size):
+        batch = names[first : first + cfg.batch_size]
+        textures, displacements = synthesize(run.model, np.stack([poses[n].pose for n in batch]), len(batch))
+        for name, texture, displacement in zip(batch, textures, displacements, strict=True):
+            mesh = build_avatar(run.body, run.shape, poses[name], texture, displacement, layout)
+            record = {"maps": str(out / "maps" / name)}
+            write_maps(out / "maps" / name, texture, displacement)
+            record["mesh"] = str(out / f"{name}.{cfg.format}")
+            if cfg.format == "glb":
+                write_glb(record["mesh"], mesh, run.body.up_axis)
+            else:
+                write_obj_files(record["mesh"], mesh)
+            if cfg.preview:
+                height = cfg.preview_height
+                camera = framing_camera(mesh.vertices, run.body.up_axis, azimuth=20.0,
+                                        width=int(0.6 * height), height=height)  # fmt: skip
+                record["preview"] = str(out / "previews" / f"{name}.png")
+                write_png(record["preview"], render(mesh, camera))
+            records[name] = record
+    summary = {
+        "run": str(run.root),
+        "resolution": run.resolution,
+        "subdivision_levels": layout.levels,
+        "vertices": int(layout.subdivision.shape[0]),
+        "faces": len(layout.faces),
+        "config": asdict(cfg),
+        "poses": records,
+        "seconds": round(time.perf_counter() - start, 3),
+    }
+    write_json(out / "animate.json", summary)
+    return summary

@@ -1,0 +1,75 @@
+"""``avh animate`` on a tiny run: the files it writes, and one-line errors that name the bad file."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+from typer.testing import CliRunner
+
+from avh.capture.layout import FrameFit, write_fit
+from avh.cli import app, main
+from avh.errors import AvhError
+
+
+def _avh(*args):
+    result = CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+def _pose_file(path, joints=23):
+    write_fit(path, FrameFit(np.zeros((joints, 3)), np.zeros(3), np.zeros(3)))
+    return path
+
+
+def test_animate_writes_a_mesh_maps_and_a_preview_per_pose(tmp_path, anny_run, tiny_capture):
+    capture, _ = tiny_capture
+    out = tmp_path / "glb"
+    assert "6 avatars" in _avh("animate", anny_run, "--poses", capture / "fits", "--out", out, "--preview")
+    summary = json.loads((out / "animate.json").read_text())
+    assert list(summary["poses"]) == [f"{f:06d}" for f in range(6)]  # shape.json and easymocap/ left out
+    assert summary["subdivision_levels"] == 0 and summary["resolution"] == 16
+    for name in summary["poses"]:
+        mesh = trimesh.load(out / f"{name}.glb", force="mesh", process=False)
+        assert len(mesh.faces) == summary["faces"]
+        assert {p.name for p in (out / "maps" / name).iterdir()} == {"texture.png", "displacement.exr"}
+        assert (out / "previews" / f"{name}.png").stat().st_size > 1000
+
+    one = _pose_file(tmp_path / "wave.json")
+    _avh("animate", anny_run, "--poses", one, "--out", tmp_path / "obj", "--format", "obj", "--subdivide", 1)
+    assert {p.name for p in (tmp_path / "obj").iterdir()} == {"wave.obj", "wave.mtl", "wave.png", "maps",
+                                                               "animate.json"}  # fmt: skip
+    assert json.loads((tmp_path / "obj" / "animate.json").read_text())["subdivision_levels"] == 1
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("joints", r"bad\.json: 'pose' has 3 joints, the run's body 23"),
+        ("missing", r"nowhere\.json: pose file or folder not found"),
+        ("empty", r"empty: no fit files \(NNNNNN\.json\) in the folder"),
+        ("run", r"norun: run folder not found"),
+        ("format", r"format must be one of glb, obj, got 'fbx'"),
+    ],
+)
+def test_bad_input_names_the_file(tmp_path, anny_run, case, message):
+    (tmp_path / "empty").mkdir()
+    poses = {"joints": _pose_file(tmp_path / "bad.json", joints=3), "missing": tmp_path / "nowhere.json",
+             "empty": tmp_path / "empty"}.get(case, _pose_file(tmp_path / "ok.json"))  # fmt: skip
+    run = tmp_path / "norun" if case == "run" else anny_run
+    extra = ["--format", "fbx"] if case == "format" else []
+    with pytest.raises(AvhError, match=message):
+        CliRunner().invoke(app, ["animate", str(run), "--poses", str(poses), "--out", str(tmp_path / "o"),
+                                 *extra], catch_exceptions=False)  # fmt: skip
+
+
+def test_error_is_one_line(tmp_path, anny_run, monkeypatch, capsys):
+    bad = _pose_file(tmp_path / "bad.json", joints=3)
+    monkeypatch.setattr(sys, "argv", ["avh", "animate", str(anny_run), "--poses", str(bad), "--out", "o"])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("avh: error:") and "bad.json" in err and "\n" not in err
