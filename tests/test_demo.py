@@ -1,8 +1,10 @@
 """``avh demo`` end to end, at a tiny size: every stage runs and hands its output to the next."""
 
 import json
+from pathlib import Path
 
 import onnx
+import trimesh
 
 from avh.config import PRESETS
 from avh.demo import run_demo
@@ -42,6 +44,11 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert model.opset_import[0].version == 15
     for name in ("selected_poses.png", "selection_coverage.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 1000
+    animation, train_frames = summary["animation"], dataset_frames(tmp_path, "train")
+    assert len(animation["frames"]) == 3 and not set(animation["frames"]) & set(train_frames)
+    for mesh, preview in zip(animation["meshes"], animation["previews"], strict=True):
+        assert len(trimesh.load(mesh, force="mesh", process=False).faces) > 20_000
+        assert Path(preview).stat().st_size > 1000
     stamp = (tmp_path / "run" / "best.pt").stat().st_mtime_ns
     again = run_demo(tmp_path, preset="tiny", workers=1)  # everything is done: nothing is redone
     assert (tmp_path / "run" / "best.pt").stat().st_mtime_ns == stamp

@@ -322,7 +322,8 @@ def demo_cmd(
     workers: Annotated[int, typer.Option(help="frames baked in parallel")] = 2,
     seed: Annotated[int, typer.Option(help="seed of the capture, selection and training")] = 0,
 ) -> None:
-    """Run the whole pipeline on the embedded synthetic performer: capture, bake, select, train, export."""
+    """Run the whole pipeline on the embedded synthetic performer: capture, bake, select, train, export,
+    animate held-out poses."""
     from avh.demo import run_demo
 
     summary = run_demo(out, preset, frames, workers, seed)

@@ -6,6 +6,7 @@ OUT/fits/       the refined fits of the frames baked, the shared shape    avh fi
 OUT/bake/       maps of the selected frames, selection, dataset, metrics  avh bake --frames selected
 OUT/run/        the trained network, logs, metrics against baselines     avh train, avh evaluate
 OUT/avatar.onnx the network for Unity or a browser                       avh export-onnx
+OUT/animation/  GLB avatars and previews of a few held-out poses          avh animate
 OUT/figures/    the selected poses, and how they cover the pose space
 ```
 Every step resumes: a rerun skips what is finished.
@@ -19,13 +20,17 @@ from pathlib import Path
 from typing import Any
 
 from avh.bake.frame import BakeConfig
-from avh.capture.layout import read_capture
+from avh.capture.layout import frame_name, read_capture
 from avh.config import stage_config
 from avh.dataset.figures import selection_figures
 from avh.dataset.select import SelectConfig
 from avh.fit.refine import FitConfig
 from avh.fit.stage import frame_records, truth_means
+from avh.model.truth import held_out_frames
 from avh.storage import read_json, write_json
+
+ANIMATED = 3
+"""Held-out poses the demo animates."""
 
 log = logging.getLogger("avh.demo")
 
@@ -41,6 +46,7 @@ def run_demo(
     from avh.model.export import export_onnx
     from avh.model.network import ModelConfig
     from avh.model.train import TrainConfig, load_model, train_folder
+    from avh.synth.stage import AnimateConfig, animate
 
     out = Path(out)
     seconds: dict[str, float] = {}
@@ -49,12 +55,12 @@ def run_demo(
                          gt_res=bake_config.resolution)  # fmt: skip
 
     clock = time.perf_counter()
-    log.info("1/4 synthetic capture: %d frames in %s", synth.frames, synth.out)
+    log.info("1/5 synthetic capture: %d frames in %s", synth.frames, synth.out)
     synthesize_capture(synth)
     seconds["capture"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    log.info("2/4 pose selection; fits refined and frames baked on demand at %d²", bake_config.resolution)
+    log.info("2/5 pose selection; fits refined and frames baked on demand at %d²", bake_config.resolution)
     select = stage_config(SelectConfig, "select", preset, seed=seed)
     fit_config = stage_config(FitConfig, "fit", preset)
     bake = bake_capture(synth.out, out / "bake", bake_config, "selected", workers, select, fits=out / "fits",
@@ -66,13 +72,14 @@ def run_demo(
         before, after = fit_truth["vertex_error_mean_mm_before"], fit_truth["vertex_error_mean_mm_after"]
         log.info("%d fits refined: vertex error %.1f -> %.1f mm (truth)", len(fits), before, after)
     selection = read_json(out / "bake" / "selection.json")
-    selection_figures(read_capture(synth.out), selection["train"], select.features, out / "figures")
+    capture = read_capture(synth.out)
+    selection_figures(capture, selection["train"], select.features, out / "figures")
 
     clock = time.perf_counter()
     model_config = stage_config(ModelConfig, "model", preset)
     train_config = stage_config(TrainConfig, "train", preset, seed=seed)
     log.info(
-        "3/4 training (%s preset: %d², fc %d, latent %d, %d epochs)",
+        "3/5 training (%s preset: %d², fc %d, latent %d, %d epochs)",
         preset,
         model_config.resolution,
         model_config.fc,
@@ -83,11 +90,19 @@ def run_demo(
     seconds["train"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    log.info("4/4 evaluation and ONNX export")
+    log.info("4/5 evaluation and ONNX export")
     evaluation = evaluate_run(out / "run")
     export_onnx(load_model(out / "run" / "best.pt"), out / "avatar.onnx")
     seconds["evaluate_export"] = time.perf_counter() - clock
     log.info("%s", report(evaluation))
+
+    clock = time.perf_counter()
+    unbroken = [f for f in capture.frames if f not in capture.broken_frames]
+    held_out = held_out_frames(unbroken, selection["train"], select.gap, ANIMATED)
+    log.info("5/5 animation of held-out frames %s", held_out)
+    animation = animate(out / "run", {frame_name(f): capture.fits[f] for f in held_out}, out / "animation",
+                        AnimateConfig(preview=True))  # fmt: skip
+    seconds["animate"] = time.perf_counter() - clock
 
     summary = {
         "preset": preset,
@@ -99,6 +114,8 @@ def run_demo(
         "train": {"epochs": result.epochs, "best_val_loss": result.best_val_loss},
         "evaluation": evaluation["metrics"],
         "evaluation_truth": evaluation["truth"]["metrics"],
+        "animation": {"frames": held_out, "meshes": [p["mesh"] for p in animation["poses"].values()],
+                      "previews": [p["preview"] for p in animation["poses"].values()]},
         "seconds": seconds,
     }  # fmt: skip
     write_json(out / "demo.json", summary)
