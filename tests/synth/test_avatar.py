@@ -35,13 +35,14 @@ def _maps(resolution, displacement=(0.0, 0.0, 0.0)):
 def test_zero_displacement_lies_on_the_posed_body(anny_body, layout):
     fit = _fit()
     mesh = build_avatar(anny_body, SHAPE, fit, *_maps(32), layout)
-    assert len(mesh.vertices) == layout.subdivision.shape[0] > 4 * int(anny_body.valid_faces.sum()) // 2
-    assert len(mesh.faces) == 4 * int(anny_body.valid_faces.sum())
+    skin = anny_body.faces[anny_body.valid_faces]
+    edges = np.unique(np.sort(skin[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    assert len(mesh.vertices) == len(np.unique(skin)) + len(edges)  # one new vertex per edge
+    assert len(mesh.faces) == 4 * len(skin)
     with torch.no_grad():
         body = anny_body.forward(torch.as_tensor(fit.pose)[None], torch.as_tensor(SHAPE),
                                  torch.as_tensor(fit.global_rotation)[None],
                                  torch.as_tensor(fit.translation)[None]).vertices[0].numpy()  # fmt: skip
-    skin = anny_body.faces[anny_body.valid_faces]
     distance = RayEngine(body, skin).closest(mesh.vertices).t
     assert distance.max() < 1e-5  # midpoints of the posed body's edges lie on its surface
     original = np.unique(skin)  # the coarse vertices come first, unmoved
