@@ -33,6 +33,9 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert truth["frames"] and not set(truth["frames"]) & set(dataset_frames(tmp_path, "train"))
     assert summary["evaluation_truth"] == truth["metrics"]
     novel = summary["evaluation_novel"]
+    parts = json.loads((tmp_path / "run" / "metrics.json").read_text())["novel"]
+    split = [parts[k]["poses"] for k in ("within_reach", "beyond_reach") if k in parts]
+    assert sum(split) == parts["poses"] > 0
     for metrics in (truth["metrics"], novel):
         assert all(0 < m["displacement_mm"] < 100 and 5 < m["psnr_db"] < 60 for m in metrics.values())
     dataset = json.loads((tmp_path / "bake" / "dataset.json").read_text())

@@ -248,7 +248,7 @@ def bake_capture(
     failed = {f: s["reason"] for f, s in stats.items() if not s.get("ok")}
     good = [s for s in stats.values() if s.get("ok")]
     summary = {
-        "capture": str(capture.root),
+        "capture": str(capture.root.resolve()),
         "body_model": capture.body_model,
         "config": asdict(config),
         "fits": "true" if true_fits else "provided" if fits is None else str(fits),
@@ -289,7 +289,8 @@ def _write_selection(out: Path, baker: _Baker, selection: Selection, config: Sel
 
     write_json(out / "dataset.json", {
         "format": "avh-maps", "version": 1, "resolution": baker.config.resolution,
-        "n_joints": len(baker.body.pose_joints), "capture": str(baker.capture.root), "gap": config.gap,
+        "n_joints": len(baker.body.pose_joints), "capture": str(baker.capture.root.resolve()),
+        "gap": config.gap,
         "body_model": baker.capture.body_model, "shape": baker.shape.numpy(),
         "train": items(selection.train), "val": items(selection.val),
     })  # fmt: skip

@@ -111,6 +111,11 @@ class MapsDataset(Dataset):
         """Memory the frames take: 24 MiB a frame at 1024² (uint8 texture), 2.6 GiB for 110 frames."""
         return sum(getattr(self, key).nbytes for key in KEYS)
 
+    def subset(self, indices: list[int] | torch.Tensor) -> MapsDataset:
+        """The frames ``indices`` as a dataset of their own."""
+        idx = torch.as_tensor(indices, dtype=torch.long, device=self.pose.device)
+        return MapsDataset(*(getattr(self, key)[idx] for key in KEYS))
+
     def to(self, device: torch.device | str) -> MapsDataset:
         """A copy with every tensor on ``device`` (a whole dataset fits a GPU: 24 MB a frame at 1024²)."""
         return MapsDataset(*(getattr(self, key).to(device) for key in KEYS))

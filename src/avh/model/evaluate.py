@@ -97,6 +97,19 @@ def evaluate(predict: Predictor, data: MapsDataset, batch_size: int = 8) -> dict
     }
 
 
+def pose_distances(train: MapsDataset, pose: torch.Tensor) -> torch.Tensor:
+    """(N,) distance of each pose (N, J, 3) to the nearest training pose (the nearest-frame metric)."""
+    return torch.cdist(encode_pose(pose), encode_pose(train.pose)).min(1).values
+
+
+def pose_reach(train: MapsDataset) -> float:
+    """How far the training poses reach: the largest distance of a training pose to its nearest other."""
+    codes = encode_pose(train.pose)
+    distances = torch.cdist(codes, codes)
+    distances.fill_diagonal_(math.inf)
+    return distances.min(1).values.max().item() if len(train) > 1 else math.inf
+
+
 def compare(model: AVHNet, train: MapsDataset, held_out: MapsDataset) -> dict[str, dict[str, float]]:
     """Metrics of the model and of both baselines on ``held_out``."""
     model.eval()
@@ -153,8 +166,15 @@ def evaluate_run(
                     results["truth"]["metrics"] = compare(model, train, truth)
             if novel_poses > 0:
                 novel, seed = novel_dataset(capture, novel_poses, model.resolution, shape)
+                novel = novel.to(where)
+                reach = pose_reach(train)
+                near = pose_distances(train, novel.pose) <= reach
                 results["novel"] = {"capture": capture_dir, "seed": seed, "poses": len(novel),
-                                    "metrics": compare(model, train, novel.to(where))}  # fmt: skip
+                                    "reach": reach, "metrics": compare(model, train, novel)}  # fmt: skip
+                for name, chosen in (("within_reach", near), ("beyond_reach", ~near)):
+                    if chosen.any():
+                        part = novel.subset(chosen.nonzero()[:, 0])
+                        results["novel"][name] = {"poses": len(part), "metrics": compare(model, train, part)}
     write_json(run / "metrics.json", results)
     return results
 
@@ -188,4 +208,11 @@ def report(results: dict) -> str:
             f"\n\n{novel['poses']} novel poses (a fresh motion, seed {novel['seed']}), against the ground "
             f"truth\n\n{markdown_table(novel['metrics'])}"
         )
+        for name, where in (("within_reach", "within"), ("beyond_reach", "beyond")):
+            if name in novel:
+                text += (
+                    f"\n\n{novel[name]['poses']} of them {where} the training poses' reach "
+                    f"({novel['reach']:.3f}: the farthest any training pose is from its nearest other)\n\n"
+                    f"{markdown_table(novel[name]['metrics'])}"
+                )
     return text
