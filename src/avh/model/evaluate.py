@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from avh.capture.layout import read_capture
+from avh.capture.layout import Capture, read_capture
 from avh.dataset.select import SelectConfig
 from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
 from avh.model.losses import avh_loss
@@ -156,26 +156,45 @@ def evaluate_run(
         capture = read_capture(capture_dir)
         if capture.has_ground_truth:
             shape = np.asarray(index["shape"], np.float32) if "shape" in index else None
-            if truth_frames > 0:
-                gap = int(index.get("gap", SelectConfig.gap))
-                frames = held_out_frames(capture.frames, splits.train_frames, gap, truth_frames,
-                                         true_poses(capture))  # fmt: skip
-                results["truth"] = {"capture": capture_dir, "gap": gap, "frames": frames}
-                if frames:
-                    truth = truth_dataset(capture, frames, model.resolution, shape).to(where)
-                    results["truth"]["metrics"] = compare(model, train, truth)
-            if novel_poses > 0:
-                novel, seed = novel_dataset(capture, novel_poses, model.resolution, shape)
-                novel = novel.to(where)
-                reach = pose_reach(train)
-                near = pose_distances(train, novel.pose) <= reach
-                results["novel"] = {"capture": capture_dir, "seed": seed, "poses": len(novel),
-                                    "reach": reach, "metrics": compare(model, train, novel)}  # fmt: skip
-                for name, chosen in (("within_reach", near), ("beyond_reach", ~near)):
-                    if chosen.any():
-                        part = novel.subset(chosen.nonzero()[:, 0])
-                        results["novel"][name] = {"poses": len(part), "metrics": compare(model, train, part)}
+            gap = int(index.get("gap", SelectConfig.gap))
+            results |= against_truth(model, train, splits.train_frames, capture, shape, gap, truth_frames,
+                                     novel_poses)  # fmt: skip
     write_json(run / "metrics.json", results)
+    return results
+
+
+def against_truth(
+    model: AVHNet,
+    train: MapsDataset,
+    train_frames: list[int],
+    capture: Capture,
+    shape: np.ndarray | None,
+    gap: int,
+    truth_frames: int,
+    novel_poses: int,
+) -> dict:
+    """The model and the baselines against the true maps of a synthetic ``capture``: ``truth`` on up to
+    ``truth_frames`` held-out frames, ``novel`` on ``novel_poses`` poses of a fresh motion, those also
+    split by the training poses' reach (:func:`pose_reach`)."""
+    where = train.pose.device
+    results: dict = {}
+    if truth_frames > 0:
+        frames = held_out_frames(capture.frames, train_frames, gap, truth_frames, true_poses(capture))
+        results["truth"] = {"capture": str(capture.root), "gap": gap, "frames": frames}
+        if frames:
+            truth = truth_dataset(capture, frames, model.resolution, shape).to(where)
+            results["truth"]["metrics"] = compare(model, train, truth)
+    if novel_poses > 0:
+        novel, seed = novel_dataset(capture, novel_poses, model.resolution, shape)
+        novel = novel.to(where)
+        reach = pose_reach(train)
+        near = pose_distances(train, novel.pose) <= reach
+        results["novel"] = {"capture": str(capture.root), "seed": seed, "poses": len(novel), "reach": reach,
+                            "metrics": compare(model, train, novel)}  # fmt: skip
+        for name, chosen in (("within_reach", near), ("beyond_reach", ~near)):
+            if chosen.any():
+                part = novel.subset(chosen.nonzero()[:, 0])
+                results["novel"][name] = {"poses": len(part), "metrics": compare(model, train, part)}
     return results
 
 
