@@ -26,11 +26,11 @@ from avh.dataset.figures import selection_figures
 from avh.dataset.select import SelectConfig
 from avh.fit.refine import FitConfig
 from avh.fit.stage import frame_records, truth_means
-from avh.model.truth import held_out_frames
+from avh.model.truth import held_out_frames, true_poses
 from avh.storage import read_json, write_json
 
 ANIMATED = 3
-"""Held-out poses the demo animates."""
+"""Held-out poses the demo animates: frames away from training, in poses no training frame has."""
 
 log = logging.getLogger("avh.demo")
 
@@ -98,7 +98,9 @@ def run_demo(
 
     clock = time.perf_counter()
     unbroken = [f for f in capture.frames if f not in capture.broken_frames]
-    held_out = held_out_frames(unbroken, selection["train"], select.gap, ANIMATED)
+    held_out = held_out_frames(unbroken, selection["train"], select.gap, ANIMATED, true_poses(capture)) or (
+        held_out_frames(unbroken, selection["train"], select.gap, ANIMATED)
+    )
     log.info("5/5 animation of held-out frames %s", held_out)
     animation = animate(out / "run", {frame_name(f): capture.fits[f] for f in held_out}, out / "animation",
                         AnimateConfig(preview=True))  # fmt: skip
