@@ -157,8 +157,15 @@ def export_onnx_cmd(
 @app.command("animate")
 def animate_cmd(
     run: Annotated[Path, typer.Argument(help="run folder written by 'avh train'")],
-    poses: Annotated[Path, typer.Option(help="a fit JSON, or a folder of NNNNNN.json fits (fits/, avh fit)")],
     out: Annotated[Path, typer.Option(help="folder for the meshes, maps and previews")],
+    poses: Annotated[
+        Path | None, typer.Option(help="a fit JSON, or a folder of NNNNNN.json fits (fits/, avh fit)")
+    ] = None,
+    motion: Annotated[
+        Path | None, typer.Option(help="an SMPL motion instead: AMASS .npz, EasyMocap .json or folder")
+    ] = None,
+    every: Annotated[int, typer.Option(help="--motion: animate every N-th frame")] = 1,
+    max_frames: Annotated[int | None, typer.Option(help="--motion: at most this many frames")] = None,
     subdivide: Annotated[
         int | None, typer.Option(help="subdivisions of the body mesh (default: as dense as the maps)")
     ] = None,
@@ -166,13 +173,19 @@ def animate_cmd(
     preview: Annotated[bool, typer.Option(help="render a PNG of each avatar")] = False,
     device: Annotated[str, typer.Option(help="'auto', 'cpu' or 'cuda'")] = "auto",
 ) -> None:
-    """Synthesize the maps of new poses and write each as a textured, displaced mesh."""
+    """Synthesize the maps of new poses (fits, or an SMPL motion retargeted to the run's body) and write
+    each as a textured, displaced mesh."""
     from avh.model.distributed import resolve_device
-    from avh.synth.stage import AnimateConfig, animate, read_poses
+    from avh.synth.stage import AnimateConfig, animate, read_motion_fits, read_poses
     from avh.synth.synthesize import load_run
 
+    if (poses is None) == (motion is None):
+        raise AvhError("give either --poses or --motion")
     loaded = load_run(run, resolve_device(device))
-    fits = read_poses(poses, len(loaded.body.pose_joints))
+    if poses is not None:
+        fits = read_poses(poses, len(loaded.body.pose_joints))
+    else:
+        fits = read_motion_fits(motion, loaded.body, every, max_frames)  # type: ignore[arg-type]
     summary = animate(loaded, fits, out, AnimateConfig(subdivide=subdivide, format=format, preview=preview))
     typer.echo(f"{out}: {len(fits)} avatars ({summary['vertices']} vertices, {summary['subdivision_levels']} "
                f"subdivisions, {summary['resolution']}² maps) in {summary['seconds']:.1f} s")  # fmt: skip
