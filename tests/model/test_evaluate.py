@@ -1,5 +1,6 @@
 import math
 
+import pytest
 import torch
 
 from avh.model.data import MapsDataset, smooth_splits
@@ -72,4 +73,4 @@ def test_pose_reach_and_distances_split_novel_poses():
     novel = torch.zeros(2, 1, 3)
     novel[:, 0, 0] = torch.tensor([0.2, 0.8])  # 0.1 from a training pose; 0.5 from the nearest
     torch.testing.assert_close(pose_distances(train_data, novel), torch.tensor([step, 2 * math.sin(0.25)]))
-    assert train_data.subset([2, 0]).pose[:, 0, 0].tolist() == [0.30000001192092896, 0.0]
+    assert train_data.subset([2, 0]).pose[:, 0, 0].tolist() == pytest.approx([0.3, 0.0])
