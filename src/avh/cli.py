@@ -154,6 +154,21 @@ def export_onnx_cmd(
     typer.echo(f"wrote {out}")
 
 
+@app.command("export-avatar")
+def export_avatar_cmd(
+    run: Annotated[Path, typer.Argument(help="run folder written by 'avh train' (an anny run)")],
+    out: Annotated[Path, typer.Option(help="folder for avatar.onnx, body.glb and avatar.json")],
+    influences: Annotated[int, typer.Option(help="skin weights per vertex: 4 (three.js) or 8 (exact)")] = 4,
+) -> None:
+    """Export a run as a real-time avatar package: the network (ONNX), the skinned body (GLB) and how an
+    engine drives them (JSON)."""
+    from avh.synth.package import export_avatar
+
+    spec = export_avatar(run, out, influences)
+    typer.echo(f"{out}: avatar.onnx, body.glb ({spec['body']['vertices']} vertices, {len(spec['joints'])} "
+               f"pose joints), avatar.json")  # fmt: skip
+
+
 @app.command("animate")
 def animate_cmd(
     run: Annotated[Path, typer.Argument(help="run folder written by 'avh train'")],

@@ -1,0 +1,329 @@
+"""``avh export-avatar``: a trained run as a real-time avatar package for engines (Unity, three.js).
+
+```
+DIR/avatar.onnx    the network: pose (1, 23, 3) → texture and displacement maps
+DIR/body.glb       the run's body (anny, in the run's shape), skinned, in its rest pose, glTF's Y-up axes
+DIR/avatar.json    how to drive it: tensors, UV convention, joints → glTF nodes, the per-frame recipe
+```
+
+The GLB holds the skin (``valid_faces``), its vertices split at UV seams, v written as 1 − v, anny's
+Z-up (x, y, z) turned into glTF's (x, z, −y) like the per-pose GLBs of ``avh animate``. Its skeleton
+has one node per anny bone that carries skin weight or lies above one (or above a pose-driven bone), at
+the bone's head, each rest rotation the identity: anny's ``local-ref`` deltas rotate about the bone's
+head in world-aligned axes, relative to the parent, so the node chain ``V_c = V_p · T(h_c − h_p) ·
+R(D_c)`` is anny's forward kinematics and a pose joint's rotation is its node's local rotation. The
+inverse bind matrices are ``T(−h_c)``. Each vertex keeps its ``influences`` largest anny weights (4:
+three.js's limit; 8 makes anny's ≤ 6 exact), renormalised. The material's base colour is the network's
+texture at the zero pose.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from avh.body.anny import SMPL_TO_ANNY, AnnyBody
+from avh.errors import AvhError
+from avh.geometry.mesh import Mesh, vertex_normals
+from avh.geometry.uv import texel_map
+from avh.model.export import export_onnx
+from avh.model.network import DISPLACEMENT_RANGE
+from avh.storage import atomic_path, write_json
+from avh.synth.avatar import fill_outside, nearest_valid
+from avh.synth.export import GLTF_AXES, split_seams
+from avh.synth.synthesize import Run, load_run, synthesize
+
+AXES = GLTF_AXES["z"]
+"""anny (x, y, z) → glTF (x, z, −y)."""
+FLOAT, USHORT, UINT = 5126, 5123, 5125
+
+
+@dataclass
+class SkinnedBody:
+    """The skin of a body in a shape, split at UV seams, with its skeleton, in glTF's axes."""
+
+    vertex: np.ndarray
+    """(N,) index of each glTF vertex into the body's vertices."""
+    positions: np.ndarray
+    """(N, 3) float32 rest positions."""
+    normals: np.ndarray
+    """(N, 3) float32."""
+    uv: np.ndarray
+    """(N, 2) float32, glTF's v (1 − v)."""
+    faces: np.ndarray
+    """(F, 3) uint32 onto the glTF vertices."""
+    bones: list[int]
+    """Anny bone index of each skeleton node."""
+    parents: list[int]
+    """Node index of each node's parent, −1 for the root."""
+    heads: np.ndarray
+    """(J, 3) float32 rest bone heads (root frame)."""
+    joints: np.ndarray
+    """(N, K) uint16 node indices of each vertex's influences."""
+    weights: np.ndarray
+    """(N, K) float32, rows sum to 1."""
+
+
+def skeleton_bones(body: AnnyBody, dense: np.ndarray) -> list[int]:
+    """The anny bones with weight on ``dense`` (V, bones) or driven by a pose joint, and every bone above
+    them, in anny's order."""
+    parents = body.model.bone_parents
+    driven = {body.bone_labels.index(b) for bs in SMPL_TO_ANNY.values() for b in bs}
+    keep: set[int] = set()
+    for b in set(np.flatnonzero(dense.sum(0) > 0)) | driven:
+        while b >= 0 and b not in keep:
+            keep.add(int(b))
+            b = int(parents[b])
+    return sorted(keep)
+
+
+def top_weights(dense: np.ndarray, columns: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` largest weights of each row of ``dense`` (N, bones), renormalised, and their node
+    indices (``columns``: node of each bone, −1 for none); unused slots get node 0, weight 0."""
+    order = np.argsort(-dense, axis=1)[:, :k]
+    weights = np.take_along_axis(dense, order, axis=1)
+    if (weights.sum(1) <= 0).any():
+        raise AvhError("a skin vertex has no skinning weight")
+    weights = weights / weights.sum(1, keepdims=True)
+    joints = np.where(weights > 0, columns[order], 0)
+    if (joints < 0).any():
+        raise AvhError("a skin weight falls on a bone outside the skeleton")
+    return joints.astype(np.uint16), weights.astype(np.float32)
+
+
+def skinned_body(body: AnnyBody, shape: np.ndarray, influences: int = 4) -> SkinnedBody:
+    """The skin of ``body`` in ``shape`` at rest, ready for glTF (module docstring)."""
+    if influences not in (4, 8):
+        raise AvhError(f"influences must be 4 or 8, got {influences}")
+    faces, uv_faces = body.faces[body.valid_faces], body.uv_faces[body.valid_faces]
+    shape_t = torch.as_tensor(shape, dtype=body.dtype)
+    with torch.no_grad():
+        rest = body.forward(torch.zeros(1, len(body.pose_joints), 3), shape_t).vertices[0].numpy()
+    vertex, split_faces, uv = split_seams(Mesh(rest, faces, body.uv, uv_faces))
+    dense = body.model.dense_vertex_bone_weights.numpy()[vertex]
+    bones = skeleton_bones(body, dense)
+    node_of = np.full(len(body.bone_labels), -1)
+    node_of[bones] = np.arange(len(bones))
+    heads = body.rest_bone_heads(shape_t)
+    bone_parents = body.model.bone_parents
+    parents = [int(node_of[bone_parents[b]]) if bone_parents[b] >= 0 else -1 for b in bones]
+    joints, weights = top_weights(dense, node_of, influences)
+    return SkinnedBody(
+        vertex=vertex,
+        positions=(rest[vertex] @ AXES.T).astype(np.float32),
+        normals=(vertex_normals(rest, faces)[vertex] @ AXES.T).astype(np.float32),
+        uv=np.stack([uv[:, 0], 1 - uv[:, 1]], axis=1).astype(np.float32),
+        faces=split_faces.astype(np.uint32),
+        bones=bones,
+        parents=parents,
+        heads=(np.stack([heads[body.bone_labels[b]] for b in bones]) @ AXES.T).astype(np.float32),
+        joints=joints,
+        weights=weights,
+    )
+
+
+class _Buffer:
+    """glTF buffer views and accessors over one binary blob, 4-byte aligned."""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
+
+    def view(self, blob: bytes, target: int | None = None) -> int:
+        self.data += b"\0" * (-len(self.data) % 4)
+        view = {"buffer": 0, "byteOffset": len(self.data), "byteLength": len(blob)}
+        if target:
+            view["target"] = target
+        self.views.append(view)
+        self.data += blob
+        return len(self.views) - 1
+
+    def accessor(self, array: np.ndarray, kind: str, target: int | None = None, bounds: bool = False) -> int:
+        component = {np.float32: FLOAT, np.uint16: USHORT, np.uint32: UINT}[array.dtype.type]
+        view = self.view(np.ascontiguousarray(array).tobytes(), target)
+        acc = {"bufferView": view, "componentType": component, "count": len(array), "type": kind}
+        if bounds:
+            acc.update(min=array.min(0).tolist(), max=array.max(0).tolist())
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+
+def _png(image: np.ndarray) -> bytes:
+    out = io.BytesIO()
+    Image.fromarray(image).save(out, format="PNG")
+    return out.getvalue()
+
+
+def gltf_document(skin: SkinnedBody, names: list[str], texture: np.ndarray) -> tuple[dict, bytes]:
+    """The glTF JSON and binary of ``skin`` (node names ``names``) with ``texture`` (R, R, 3) uint8 as
+    its base colour. Nodes: the skeleton (0…J−1), the mesh ``body`` (J), their parent ``avatar`` (J+1)."""
+    buf = _Buffer()
+    attributes = {
+        "POSITION": buf.accessor(skin.positions, "VEC3", 34962, bounds=True),
+        "NORMAL": buf.accessor(skin.normals, "VEC3", 34962),
+        "TEXCOORD_0": buf.accessor(skin.uv, "VEC2", 34962),
+    }
+    for slot in range(skin.joints.shape[1] // 4):
+        attributes[f"JOINTS_{slot}"] = buf.accessor(skin.joints[:, 4 * slot : 4 * slot + 4], "VEC4", 34962)
+        attributes[f"WEIGHTS_{slot}"] = buf.accessor(skin.weights[:, 4 * slot : 4 * slot + 4], "VEC4", 34962)
+    indices = buf.accessor(skin.faces.reshape(-1), "SCALAR", 34963)
+    n = len(skin.bones)
+    inverse_bind = np.tile(np.eye(4, dtype=np.float32), (n, 1, 1))
+    inverse_bind[:, :3, 3] = -skin.heads
+    ibm = buf.accessor(inverse_bind.transpose(0, 2, 1).reshape(n, 16), "MAT4")  # column-major
+    image = buf.view(_png(texture))
+    nodes: list[dict] = []
+    for i, (name, parent) in enumerate(zip(names, skin.parents, strict=True)):
+        offset = skin.heads[i] - (skin.heads[parent] if parent >= 0 else 0)
+        node: dict = {"name": name, "translation": [float(x) for x in offset]}
+        children = [c for c, p in enumerate(skin.parents) if p == i]
+        if children:
+            node["children"] = children
+        nodes.append(node)
+    roots = [i for i, p in enumerate(skin.parents) if p < 0]
+    nodes += [{"name": "body", "mesh": 0, "skin": 0}, {"name": "avatar", "children": [*roots, n]}]
+    doc = {
+        "asset": {"version": "2.0", "generator": "avh export-avatar"},
+        "scene": 0,
+        "scenes": [{"nodes": [n + 1]}],
+        "nodes": nodes,
+        "meshes": [{"name": "body",
+                    "primitives": [{"attributes": attributes, "indices": indices, "material": 0}]}],
+        "skins": [{"name": "anny", "joints": list(range(n)), "inverseBindMatrices": ibm,
+                   "skeleton": roots[0]}],
+        "materials": [{"name": "avatar", "pbrMetallicRoughness": {
+            "baseColorTexture": {"index": 0}, "metallicFactor": 0.0, "roughnessFactor": 1.0}}],
+        "textures": [{"sampler": 0, "source": 0}],
+        "samplers": [{"magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071}],
+        "images": [{"bufferView": image, "mimeType": "image/png"}],
+        "buffers": [{"byteLength": len(buf.data)}],
+        "bufferViews": buf.views,
+        "accessors": buf.accessors,
+    }  # fmt: skip
+    return doc, bytes(buf.data)
+
+
+def glb_bytes(doc: dict, binary: bytes) -> bytes:
+    """A GLB file: header, JSON chunk (space-padded), BIN chunk (zero-padded)."""
+    text = json.dumps(doc, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    total = 12 + 8 + len(text) + 8 + len(binary)
+    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(text), 0x4E4F534A) + text
+            + struct.pack("<II", len(binary), 0x004E4942) + binary)  # fmt: skip
+
+
+def pose_nodes(body: AnnyBody, skin: SkinnedBody) -> list[list[int]]:
+    """The glTF node(s) each pose joint rotates, in the body's pose-joint order."""
+    node_of = {b: i for i, b in enumerate(skin.bones)}
+    return [[node_of[body.bone_labels.index(b)] for b in SMPL_TO_ANNY[j]] for j in body.smpl_names[1:]]
+
+
+def avatar_spec(run: Run, skin: SkinnedBody, nodes: list[list[int]], names: list[str]) -> dict:
+    """The contents of ``avatar.json``: everything an engine needs to drive the package."""
+    r, j = run.resolution, len(nodes)
+    body = run.body
+    return {
+        "format": "avh-avatar 1",
+        "run": str(run.root),
+        "body": {"model": body.name, "shape": [float(x) for x in run.shape],
+                 "phenotypes": list(body.model.phenotype_labels), "file": "body.glb",
+                 "vertices": len(skin.positions), "faces": len(skin.faces),
+                 "influences": int(skin.joints.shape[1])},  # fmt: skip
+        "axes": {
+            "glb": "glTF: Y up, front +Z, metres",
+            "anny": "Z up, front -Y, left +X, metres",
+            "anny_to_gltf": AXES.tolist(),
+            "note": "anny (x, y, z) is glTF (x, z, -y); poses, displacements and global transforms are "
+                    "in anny's axes",
+        },
+        "onnx": {
+            "file": "avatar.onnx",
+            "opset": 15,
+            "input": {"name": "pose", "shape": [1, j, 3], "dtype": "float32",
+                      "layout": "axis-angle (radians) per pose joint, in 'joints' order, anny's axes; "
+                                "relative to the parent, about the joint, in world-aligned axes (anny's "
+                                "local-ref); batch dimension dynamic"},  # fmt: skip
+            "outputs": [
+                {"name": "texture", "shape": [1, 3, r, r], "dtype": "float32", "range": [0.0, 1.0],
+                 "meaning": "RGB base colour (sRGB values in [0, 1])"},
+                {"name": "displacement", "shape": [1, 3, r, r], "dtype": "float32",
+                 "range": [-DISPLACEMENT_RANGE, DISPLACEMENT_RANGE],
+                 "meaning": "offset in metres, anny's axes, in the posed root frame (after skinning, before "
+                            "the global transform)"},
+            ],  # fmt: skip
+        },
+        "maps": {
+            "resolution": r,
+            "layout": "NCHW; texel (i, j) is row i from the top, column j",
+            "uv": "texel (i, j) has its centre at glTF UV (u, v) = ((j + 0.5)/R, (i + 0.5)/R), i.e. avh/OBJ "
+                  "v = 1 - (i + 0.5)/R: upload the maps as images (row 0 first) and sample at TEXCOORD_0",
+            "outside_layout": "texels outside the UV islands were never trained; bilinear lookups at island "
+                              "borders blend them in a little",
+        },  # fmt: skip
+        "joints": [
+            {"index": i, "smpl": smpl, "anny_bones": list(SMPL_TO_ANNY[smpl]), "nodes": n,
+             "node_names": [names[k] for k in n]}
+            for i, (smpl, n) in enumerate(zip(body.smpl_names[1:], nodes, strict=True))
+        ],  # fmt: skip
+        "rotation": {
+            "node_rest": "every skeleton node's rest rotation is the identity and its translation the bone's "
+                         "rest head offset from its parent's: set rotation, never translation",
+            "quaternion": "pose joint i with axis-angle r = (rx, ry, rz) (anny's axes), angle a = |r|, axis "
+                          "n = r/a: each of its nodes gets glTF rotation [x, y, z, w] = [sin(a/2)·nx, "
+                          "sin(a/2)·nz, -sin(a/2)·ny, cos(a/2)] (axis turned into glTF's axes; identity "
+                          "for a = 0)",
+            "hands": "the hand joints (left_hand, right_hand) rotate the four finger _01 nodes together",
+            "other_nodes": "nodes no joint drives (Root, pelvis, thumbs, other finger bones, ...) stay at "
+                           "rest",
+        },  # fmt: skip
+        "global_transform": "world = s·R(global_rotation)·p + translation about the root frame origin "
+                            "(EasyMocap Rh/Th): set it on the 'avatar' node, rotation as above, translation "
+                            "(tx, tz, -ty), uniform scale s",
+        "frame_recipe": [
+            "1. run avatar.onnx on the pose (1, 23, 3) float32 -> texture, displacement",
+            "2. set each joint's node rotation(s) from the pose ('rotation'); the GPU skins body.glb",
+            "3. per vertex, sample the displacement map bilinearly at TEXCOORD_0, turn it into glTF's axes "
+            "(dx, dz, -dy) and add it to the skinned position in the 'avatar' node's space (world: add "
+            "s·R·d), i.e. after skinning, before the global transform",
+            "4. use the texture map as the material's base colour",
+        ],
+        "seams": "vertices are split at UV seams; the two copies sample the displacement at their own UVs, "
+                 "which agree up to the map's error (avh animate averages them to keep the mesh closed)",
+    }  # fmt: skip
+
+
+def zero_pose_texture(run: Run) -> np.ndarray:
+    """(R, R, 3) uint8: the network's texture at the zero pose, texels outside the layout filled."""
+    body = run.body
+    layout = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, run.resolution, body.valid_faces)
+    texture, _ = synthesize(run.model, np.zeros((1, len(body.pose_joints), 3), np.float32))
+    filled = fill_outside(texture[0], nearest_valid(layout.valid))
+    return np.clip(np.rint(filled * 255), 0, 255).astype(np.uint8)
+
+
+def export_avatar(run: str | os.PathLike | Run, out: str | os.PathLike, influences: int = 4) -> dict:
+    """Write ``out/avatar.onnx``, ``out/body.glb`` and ``out/avatar.json`` (module docstring); returns the
+    JSON's contents."""
+    run = run if isinstance(run, Run) else load_run(run)
+    if not isinstance(run.body, AnnyBody):
+        raise AvhError(f"{run.root}: export-avatar supports anny runs, this one's body is {run.body.name!r}")
+    out = Path(out)
+    skin = skinned_body(run.body, run.shape, influences)
+    names = [run.body.bone_labels[b] for b in skin.bones]
+    doc, binary = gltf_document(skin, names, zero_pose_texture(run))
+    with atomic_path(out / "body.glb") as tmp:
+        tmp.write_bytes(glb_bytes(doc, binary))
+    export_onnx(run.model, out / "avatar.onnx")
+    spec = avatar_spec(run, skin, pose_nodes(run.body, skin), names)
+    write_json(out / "avatar.json", spec)
+    return spec

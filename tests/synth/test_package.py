@@ -1,0 +1,202 @@
+"""``avh export-avatar``: the skinned GLB, read back by a plain GLB parser and skinned in numpy as glTF
+does, against anny's own forward pass; the ONNX against the torch model; the CLI."""
+
+import json
+import struct
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+import trimesh
+from typer.testing import CliRunner
+
+from avh.cli import app
+from avh.errors import AvhError
+from avh.geometry.mesh import Mesh
+from avh.synth.export import GLTF_AXES, split_seams
+from avh.synth.package import export_avatar
+from avh.synth.synthesize import load_run
+
+from .conftest import SHAPE
+
+AXES = GLTF_AXES["z"].astype(np.float64)
+COMPONENTS = {5126: np.float32, 5123: np.uint16, 5125: np.uint32}
+WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def read_glb(path):
+    """(glTF JSON, accessor(index) → array) of a GLB file, from its bytes."""
+    data = path.read_bytes()
+    magic, version, total = struct.unpack_from("<III", data, 0)
+    assert (magic, version, total) == (0x46546C67, 2, len(data))
+    json_length, json_type = struct.unpack_from("<II", data, 12)
+    assert json_type == 0x4E4F534A
+    tree = json.loads(data[20 : 20 + json_length])
+    bin_length, bin_type = struct.unpack_from("<II", data, 20 + json_length)
+    assert bin_type == 0x004E4942
+    binary = data[28 + json_length : 28 + json_length + bin_length]
+
+    def accessor(index):
+        acc = tree["accessors"][index]
+        view = tree["bufferViews"][acc["bufferView"]]
+        width = WIDTHS[acc["type"]]
+        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        array = np.frombuffer(binary, COMPONENTS[acc["componentType"]], acc["count"] * width, start)
+        return array.reshape(acc["count"], width)
+
+    return tree, accessor
+
+
+def quaternion(rotvec):
+    """glTF [x, y, z, w] of an axis-angle in anny's axes, as avatar.json's 'rotation' says."""
+    angle = np.linalg.norm(rotvec)
+    if angle == 0:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    n = rotvec / angle
+    s = np.sin(angle / 2)
+    return np.array([s * n[0], s * n[2], -s * n[1], np.cos(angle / 2)])
+
+
+def quat_matrix(q):
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])  # fmt: skip
+
+
+def node_worlds(tree, rotations):
+    """(nodes, 4, 4) world matrices of the glTF nodes, with ``rotations`` {node: [x, y, z, w]}."""
+    nodes = tree["nodes"]
+    parent = {c: i for i, n in enumerate(nodes) for c in n.get("children", [])}
+    worlds = {}
+
+    def world(i):
+        if i not in worlds:
+            local = np.eye(4)
+            local[:3, :3] = quat_matrix(rotations.get(i, nodes[i].get("rotation", [0, 0, 0, 1])))
+            local[:3, 3] = nodes[i].get("translation", [0, 0, 0])
+            worlds[i] = world(parent[i]) @ local if i in parent else local
+        return worlds[i]
+
+    return np.stack([world(i) for i in range(len(nodes))])
+
+
+def gltf_skin(tree, accessor, rotations):
+    """(N, 3) the mesh's vertices skinned as glTF does: Σ w · (world · inverse bind) · v."""
+    primitive = tree["meshes"][0]["primitives"][0]
+    attributes = primitive["attributes"]
+    skin = tree["skins"][0]
+    matrices = node_worlds(tree, rotations)[skin["joints"]] @ inverse_binds(tree, accessor)
+    positions = accessor(attributes["POSITION"]).astype(np.float64)
+    homogeneous = np.concatenate([positions, np.ones((len(positions), 1))], axis=1)
+    out = np.zeros_like(positions)
+    slot = 0
+    while f"JOINTS_{slot}" in attributes:
+        joints, weights = accessor(attributes[f"JOINTS_{slot}"]), accessor(attributes[f"WEIGHTS_{slot}"])
+        for k in range(4):
+            out += weights[:, k, None] * np.einsum("nij,nj->ni", matrices[joints[:, k]], homogeneous)[:, :3]
+        slot += 1
+    return out
+
+
+def inverse_binds(tree, accessor):
+    return accessor(tree["skins"][0]["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+
+
+@pytest.fixture(scope="module", params=[4, 8])
+def package(request, tmp_path_factory, anny_run):
+    out = tmp_path_factory.mktemp(f"package{request.param}")
+    spec = export_avatar(anny_run, out, influences=request.param)
+    tree, accessor = read_glb(out / "body.glb")
+    return out, spec, tree, accessor, request.param
+
+
+@pytest.fixture(scope="module")
+def skin_vertex(anny_body):
+    """Index into anny's vertices of each glTF vertex: the skin split at UV seams."""
+    valid = anny_body.valid_faces
+    faces, uv_faces = anny_body.faces[valid], anny_body.uv_faces[valid]
+    mesh = Mesh(np.zeros((anny_body.n_vertices, 3)), faces, anny_body.uv, uv_faces)
+    return split_seams(mesh)[0]
+
+
+def _anny(anny_body, poses):
+    with torch.no_grad():
+        out = anny_body.forward(torch.as_tensor(poses, dtype=torch.float32), torch.tensor(SHAPE))
+    return out.vertices.numpy()
+
+
+def test_rest_pose_is_anny_rest_and_binds_invert_the_skeleton(package, anny_body, skin_vertex):
+    _, spec, tree, accessor, _ = package
+    attributes = tree["meshes"][0]["primitives"][0]["attributes"]
+    expected = _anny(anny_body, np.zeros((1, 23, 3)))[0][skin_vertex] @ AXES.T
+    positions = accessor(attributes["POSITION"])
+    assert np.abs(positions - expected).max() < 1e-5
+    assert np.ptp(positions[:, 1]) > 1.4  # tall along glTF's Y
+    assert np.abs(gltf_skin(tree, accessor, {}) - expected).max() < 1e-5
+    joints = tree["skins"][0]["joints"]
+    products = node_worlds(tree, {})[joints] @ inverse_binds(tree, accessor)
+    np.testing.assert_allclose(products, np.broadcast_to(np.eye(4), products.shape), atol=1e-6)
+    assert all("rotation" not in tree["nodes"][j] for j in joints)
+    assert spec["body"]["vertices"] == len(skin_vertex)
+
+
+def test_posed_skin_matches_anny(package, anny_body, skin_vertex):
+    """The reference check: node rotations set as avatar.json says, glTF LBS against anny's forward."""
+    _, spec, tree, accessor, influences = package
+    rng = np.random.default_rng(7)
+    directions = rng.normal(size=(3, 23, 3))
+    poses = directions / np.linalg.norm(directions, axis=-1, keepdims=True) * rng.uniform(0, 0.8, (3, 23, 1))
+    expected = _anny(anny_body, poses)[:, skin_vertex] @ AXES.T
+    errors = []
+    for pose, truth in zip(poses, expected, strict=True):
+        rotations = {n: quaternion(pose[j["index"]]) for j in spec["joints"] for n in j["nodes"]}
+        errors.append(np.linalg.norm(gltf_skin(tree, accessor, rotations) - truth, axis=1))
+    errors = np.concatenate(errors)
+    mean, worst = errors.mean() * 1e3, errors.max() * 1e3
+    print(f"\n{influences} influences: LBS error mean {mean:.4f} mm, max {worst:.3f} mm")
+    assert np.abs(expected - expected[:1]).max() > 0.05  # the poses move the body
+    if influences == 4:
+        assert errors.mean() < 3e-5 and errors.max() < 4e-3
+    else:
+        assert errors.max() < 1e-5
+    hand = next(j for j in spec["joints"] if j["smpl"] == "left_hand")
+    assert hand["node_names"] == ["index_01_l", "middle_01_l", "ring_01_l", "pinky_01_l"]
+
+
+def test_onnx_matches_the_torch_model_and_the_json(package, anny_run):
+    out, spec, tree, _, _ = package
+    onnx = spec["onnx"]
+    session = ort.InferenceSession(str(out / onnx["file"]), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == [onnx["input"]["name"]]
+    assert [o.name for o in session.get_outputs()] == [o["name"] for o in onnx["outputs"]]
+    pose = np.random.default_rng(1).uniform(-0.5, 0.5, onnx["input"]["shape"]).astype(np.float32)
+    results = session.run(None, {onnx["input"]["name"]: pose})
+    model = load_run(anny_run).model.eval()
+    with torch.no_grad():
+        reference = model(torch.from_numpy(pose))
+    for result, torch_out, entry in zip(results, reference, onnx["outputs"], strict=True):
+        assert list(result.shape) == entry["shape"]
+        low, high = entry["range"]
+        assert low <= result.min() and result.max() <= high
+        np.testing.assert_allclose(result, torch_out.numpy(), atol=1e-5, rtol=0)
+    assert spec["maps"]["resolution"] == 16 and len(spec["joints"]) == 23
+    assert json.loads((out / "avatar.json").read_text()) == json.loads(json.dumps(spec))
+    image = tree["images"][0]
+    assert image["mimeType"] == "image/png"
+
+
+def test_cli_writes_the_package_and_names_a_bad_run(tmp_path, anny_run):
+    result = CliRunner().invoke(app, ["export-avatar", str(anny_run), "--out", str(tmp_path / "p")],
+                                catch_exceptions=False)  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert {p.name for p in (tmp_path / "p").iterdir()} == {"avatar.onnx", "body.glb", "avatar.json"}
+    loaded = trimesh.load(tmp_path / "p" / "body.glb", force="mesh", process=False)  # a third-party reader
+    spec = json.loads((tmp_path / "p" / "avatar.json").read_text())
+    assert (len(loaded.vertices), len(loaded.faces)) == (spec["body"]["vertices"], spec["body"]["faces"])
+    with pytest.raises(AvhError, match=r"norun: run folder not found"):
+        CliRunner().invoke(app, ["export-avatar", str(tmp_path / "norun"), "--out", str(tmp_path / "q")],
+                           catch_exceptions=False)  # fmt: skip
+    with pytest.raises(AvhError, match="influences must be 4 or 8"):
+        export_avatar(anny_run, tmp_path / "r", influences=5)
