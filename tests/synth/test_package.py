@@ -7,6 +7,7 @@ import struct
 import numpy as np
 import onnxruntime as ort
 import pytest
+import roma
 import torch
 import trimesh
 from typer.testing import CliRunner
@@ -14,6 +15,7 @@ from typer.testing import CliRunner
 from avh.cli import app
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
+from avh.synth.avatar import sample_map
 from avh.synth.export import GLTF_AXES, split_seams
 from avh.synth.package import export_avatar
 from avh.synth.synthesize import load_run
@@ -200,3 +202,42 @@ def test_cli_writes_the_package_and_names_a_bad_run(tmp_path, anny_run):
                            catch_exceptions=False)  # fmt: skip
     with pytest.raises(AvhError, match="influences must be 4 or 8"):
         export_avatar(anny_run, tmp_path / "r", influences=5)
+
+
+def sample_gltf(image, uv):
+    """(N, C) bilinear, clamped samples of an (R, R, C) image at glTF UVs (texel (i, j) at ((j + ½)/R,
+    (i + ½)/R)), as an engine's texture lookup."""
+    r = image.shape[0]
+    x, y = uv[:, 0] * r - 0.5, uv[:, 1] * r - 0.5
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+
+    def at(i, j):
+        return image[np.clip(i, 0, r - 1), np.clip(j, 0, r - 1)]
+
+    top = at(y0, x0) * (1 - fx) + at(y0, x0 + 1) * fx
+    bottom = at(y0 + 1, x0) * (1 - fx) + at(y0 + 1, x0 + 1) * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def test_frame_recipe_places_the_displaced_avatar(package, anny_body, skin_vertex):
+    """avatar.json's recipe in glTF terms (skin, displacement at TEXCOORD_0 in the avatar node's space,
+    the global transform on the avatar node) against avh's: s · R · (body + displacement at UV) + t."""
+    _, spec, tree, accessor, _ = package
+    rng = np.random.default_rng(3)
+    pose = rng.uniform(-0.4, 0.4, (23, 3))
+    displacement = rng.uniform(-0.05, 0.05, (16, 16, 3))  # no two texels alike: a flipped v would show
+    rotvec, translation, scale = np.array([0.2, -0.1, 1.0]), np.array([0.5, -0.3, 0.1]), 1.1
+    attributes = tree["meshes"][0]["primitives"][0]["attributes"]
+    uv = accessor(attributes["TEXCOORD_0"]).astype(np.float64)
+    rotations = {n: quaternion(pose[j["index"]]) for j in spec["joints"] for n in j["nodes"]}
+    local = gltf_skin(tree, accessor, rotations) + sample_gltf(displacement, uv) @ AXES.T
+    node_rotation = quat_matrix(quaternion(rotvec))
+    world = scale * local @ node_rotation.T + translation[[0, 2, 1]] * [1, 1, -1]
+
+    body = _anny(anny_body, pose[None])[0][skin_vertex]
+    avh_uv = np.stack([uv[:, 0], 1 - uv[:, 1]], axis=1)
+    global_rotation = roma.rotvec_to_rotmat(torch.from_numpy(rotvec)).numpy()
+    expected = scale * (body + sample_map(displacement, avh_uv)) @ global_rotation.T
+    np.testing.assert_allclose(world, (expected + translation) @ AXES.T, atol=5e-3)
+    assert np.abs(world - (expected + translation) @ AXES.T).mean() < 1e-4
