@@ -235,7 +235,7 @@ def avatar_spec(run: Run, skin: SkinnedBody, nodes: list[list[int]], names: list
     return {
         "format": "avh-avatar 1",
         "run": str(run.root),
-        "body": {"model": body.name, "shape": [float(x) for x in run.shape],
+        "body": {"model": body.name, "shape": np.round(np.asarray(run.shape, np.float64), 6).tolist(),
                  "phenotypes": list(body.model.phenotype_labels), "file": "body.glb",
                  "vertices": len(skin.positions), "faces": len(skin.faces),
                  "influences": int(skin.joints.shape[1])},  # fmt: skip
