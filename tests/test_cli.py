@@ -11,7 +11,8 @@ def _avh(*args):
 def test_help_lists_the_stages():
     out = _avh("--help")
     assert out.returncode == 0
-    stages = ("capture", "fit", "bake", "select", "train", "evaluate", "sweep", "export-onnx", "demo", "body")
+    stages = ("capture", "fit", "bake", "select", "train", "evaluate", "sweep", "export-onnx", "animate",
+              "export-avatar", "demo", "body")
     for command in stages:
         assert command in out.stdout
 
