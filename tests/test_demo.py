@@ -45,7 +45,8 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert summary["fit"]["frames"] == len(baked) < 40  # only the frames the bake needed were fitted
     fit = summary["fit"]["truth"]
     assert fit["vertex_error_mean_mm_after"] < fit["vertex_error_mean_mm_before"]
-    model = onnx.load(str(tmp_path / "avatar.onnx"))
+    assert {p.name for p in (tmp_path / "avatar").iterdir()} == {"avatar.onnx", "body.glb", "avatar.json"}
+    model = onnx.load(str(tmp_path / "avatar" / "avatar.onnx"))
     assert model.opset_import[0].version == 15
     for name in ("selected_poses.png", "selection_coverage.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 1000

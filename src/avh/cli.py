@@ -361,7 +361,7 @@ def demo_cmd(
     model = summary["evaluation"]["model"]
     typer.echo(f"{out}: done in {sum(summary['seconds'].values()) / 60:.1f} min; validation PSNR "
                f"{model['psnr_db']:.2f} dB, displacement error {model['displacement_mm']:.2f} mm; "
-               f"network in {out / 'avatar.onnx'}; avatars in {out / 'animation'}")  # fmt: skip
+               f"engine package in {out / 'avatar'}; avatars in {out / 'animation'}")  # fmt: skip
 
 
 def main() -> None:

@@ -5,7 +5,7 @@ OUT/capture/    the synthetic capture (scans, fits, ground truth)        avh cap
 OUT/fits/       the refined fits of the frames baked, the shared shape    avh fit (on demand)
 OUT/bake/       maps of the selected frames, selection, dataset, metrics  avh bake --frames selected
 OUT/run/        the trained network, logs, metrics against baselines     avh train, avh evaluate
-OUT/avatar.onnx the network for Unity or a browser                       avh export-onnx
+OUT/avatar/     the real-time package: network (ONNX), skinned body (GLB)  avh export-avatar
 OUT/animation/  GLB avatars and previews of a few held-out poses          avh animate
 OUT/figures/    the selected poses, and how they cover the pose space
 ```
@@ -43,9 +43,9 @@ def run_demo(
     from avh.bake.stage import bake_capture
     from avh.capture.synthetic import SynthConfig, synthesize_capture
     from avh.model.evaluate import evaluate_run, report
-    from avh.model.export import export_onnx
     from avh.model.network import ModelConfig
-    from avh.model.train import TrainConfig, load_model, train_folder
+    from avh.model.train import TrainConfig, train_folder
+    from avh.synth.package import export_avatar
     from avh.synth.stage import AnimateConfig, animate
 
     out = Path(out)
@@ -90,9 +90,9 @@ def run_demo(
     seconds["train"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    log.info("4/5 evaluation and ONNX export")
+    log.info("4/5 evaluation and the avatar package (ONNX, skinned GLB)")
     evaluation = evaluate_run(out / "run")
-    export_onnx(load_model(out / "run" / "best.pt"), out / "avatar.onnx")
+    export_avatar(out / "run", out / "avatar")
     seconds["evaluate_export"] = time.perf_counter() - clock
     log.info("%s", report(evaluation))
 
