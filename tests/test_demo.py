@@ -59,3 +59,17 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     again = run_demo(tmp_path, preset="tiny", workers=1)  # everything is done: nothing is redone
     assert (tmp_path / "run" / "best.pt").stat().st_mtime_ns == stamp
     assert again["evaluation"] == summary["evaluation"]
+
+
+def test_demo_command_prints_the_novel_pose_scores(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    import avh.demo
+    from avh.cli import app
+
+    metrics = {"psnr_db": 28.92, "displacement_mm": 2.75}
+    summary = {"seconds": {"train": 120.0}, "evaluation_novel": {"model": metrics, "mean_maps": metrics}}
+    monkeypatch.setattr(avh.demo, "run_demo", lambda *args: summary)
+    result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path)], catch_exceptions=False)
+    assert result.exit_code == 0
+    assert "2.0 min; novel poses against the truth: model 28.92 dB / 2.75 mm, mean_maps" in result.output

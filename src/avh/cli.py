@@ -358,10 +358,11 @@ def demo_cmd(
     from avh.demo import run_demo
 
     summary = run_demo(out, preset, frames, workers, seed)
-    model = summary["evaluation"]["model"]
-    typer.echo(f"{out}: done in {sum(summary['seconds'].values()) / 60:.1f} min; validation PSNR "
-               f"{model['psnr_db']:.2f} dB, displacement error {model['displacement_mm']:.2f} mm; "
-               f"engine package in {out / 'avatar'}; avatars in {out / 'animation'}")  # fmt: skip
+    scores = ", ".join(f"{name} {m['psnr_db']:.2f} dB / {m['displacement_mm']:.2f} mm"
+                       for name, m in summary["evaluation_novel"].items())  # fmt: skip
+    typer.echo(f"{out}: done in {sum(summary['seconds'].values()) / 60:.1f} min; novel poses against the "
+               f"truth: {scores}; engine package in {out / 'avatar'}; "
+               f"avatars in {out / 'animation'}")  # fmt: skip
 
 
 def main() -> None:
