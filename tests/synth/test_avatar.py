@@ -12,7 +12,9 @@ from avh.geometry.engine import RayEngine
 from avh.model.truth import truth_dataset
 from avh.synth.avatar import avatar_layout, build_avatar, default_levels, posed_root, sample_map, to_world
 
-SHAPE = np.array([0.3, 0.5, 0.5, 0.6, 0.5, 0.5], np.float32)
+from . import conftest
+
+SHAPE = np.array(conftest.SHAPE, np.float32)
 
 
 @pytest.fixture(scope="module")
