@@ -1,6 +1,7 @@
 """``avh demo`` end to end, at a tiny size: every stage runs and hands its output to the next."""
 
 import json
+import re
 from pathlib import Path
 
 import onnx
@@ -55,6 +56,13 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     for mesh, preview in zip(animation["meshes"], animation["previews"], strict=True):
         assert len(trimesh.load(mesh, force="mesh", process=False).faces) > 20_000
         assert Path(preview).stat().st_size > 1000
+    page = Path(summary["report"]).read_text()
+    sections = ("Capture", "Fits", "Bake", "Selection", "Training", "Evaluation",
+                "The avatar against the truth", "Animated poses", "Real-time package")  # fmt: skip
+    for section in sections:
+        assert f"<h2>{section}</h2>" in page
+    assert f"<b>{max(m['psnr_db'] for m in novel.values()):.2f}</b>" in page
+    assert page.count("<h3>pose ") == 3 and not re.search(r'src="(?!data:)', page)  # self-contained
     stamp = (tmp_path / "run" / "best.pt").stat().st_mtime_ns
     again = run_demo(tmp_path, preset="tiny", workers=1)  # everything is done: nothing is redone
     assert (tmp_path / "run" / "best.pt").stat().st_mtime_ns == stamp
@@ -68,8 +76,10 @@ def test_demo_command_prints_the_novel_pose_scores(tmp_path, monkeypatch):
     from avh.cli import app
 
     metrics = {"psnr_db": 28.92, "displacement_mm": 2.75}
-    summary = {"seconds": {"train": 120.0}, "evaluation_novel": {"model": metrics, "mean_maps": metrics}}
+    summary = {"seconds": {"train": 120.0}, "evaluation_novel": {"model": metrics, "mean_maps": metrics},
+               "report": "out/report.html"}
     monkeypatch.setattr(avh.demo, "run_demo", lambda *args: summary)
     result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path)], catch_exceptions=False)
     assert result.exit_code == 0
     assert "2.0 min; novel poses against the truth: model 28.92 dB / 2.75 mm, mean_maps" in result.output
+    assert "report out/report.html" in result.output

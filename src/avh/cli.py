@@ -169,6 +169,21 @@ def export_avatar_cmd(
                f"pose joints), avatar.json")  # fmt: skip
 
 
+@app.command("report")
+def report_cmd(
+    run: Annotated[Path, typer.Argument(help="run folder written by 'avh train' (and 'avh evaluate')")],
+    out: Annotated[Path | None, typer.Option(help="the HTML file (default RUN/report.html)")] = None,
+    figures: Annotated[Path | None, typer.Option(help="folder of selection figures ('avh select')")] = None,
+    animation: Annotated[Path | None, typer.Option(help="folder written by 'avh animate'")] = None,
+    avatar: Annotated[Path | None, typer.Option(help="folder written by 'avh export-avatar'")] = None,
+    compared: Annotated[int, typer.Option(help="novel poses shown against the truth (synthetic)")] = 3,
+) -> None:
+    """Write one self-contained HTML page of what the run's stages did and how well, with figures."""
+    from avh.report.page import write_report
+
+    typer.echo(f"wrote {write_report(run, out, figures, animation, avatar, compared)}")
+
+
 @app.command("animate")
 def animate_cmd(
     run: Annotated[Path, typer.Argument(help="run folder written by 'avh train'")],
@@ -362,7 +377,7 @@ def demo_cmd(
                        for name, m in summary["evaluation_novel"].items())  # fmt: skip
     typer.echo(f"{out}: done in {sum(summary['seconds'].values()) / 60:.1f} min; novel poses against the "
                f"truth: {scores}; engine package in {out / 'avatar'}; "
-               f"avatars in {out / 'animation'}")  # fmt: skip
+               f"avatars in {out / 'animation'}; report {summary['report']}")  # fmt: skip
 
 
 def main() -> None:

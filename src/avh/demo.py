@@ -8,6 +8,7 @@ OUT/run/        the trained network, logs, metrics against baselines     avh tra
 OUT/avatar/     the real-time package: network (ONNX), skinned body (GLB)  avh export-avatar
 OUT/animation/  GLB avatars and previews of a few held-out poses          avh animate
 OUT/figures/    the selected poses, and how they cover the pose space
+OUT/report.html all of it on one page, with the avatar against the truth   avh report
 ```
 Every step resumes: a rerun skips what is finished.
 """
@@ -45,6 +46,7 @@ def run_demo(
     from avh.model.evaluate import evaluate_run, report
     from avh.model.network import ModelConfig
     from avh.model.train import TrainConfig, train_folder
+    from avh.report.page import write_report
     from avh.synth.package import export_avatar
     from avh.synth.stage import AnimateConfig, animate
 
@@ -106,6 +108,10 @@ def run_demo(
                         AnimateConfig(preview=True))  # fmt: skip
     seconds["animate"] = time.perf_counter() - clock
 
+    clock = time.perf_counter()
+    page = write_report(out / "run", out / "report.html", out / "figures", out / "animation", out / "avatar")
+    seconds["report"] = time.perf_counter() - clock
+
     summary = {
         "preset": preset,
         "frames": synth.frames,
@@ -119,6 +125,7 @@ def run_demo(
         "evaluation_novel": evaluation["novel"]["metrics"],
         "animation": {"frames": held_out, "meshes": [p["mesh"] for p in animation["poses"].values()],
                       "previews": [p["preview"] for p in animation["poses"].values()]},
+        "report": str(page),
         "seconds": seconds,
     }  # fmt: skip
     write_json(out / "demo.json", summary)

@@ -1,0 +1,291 @@
+"""``avh report``: one self-contained HTML page (images inline, no scripts) of what a run's stages did.
+
+Sections, each shown when its files exist: the capture (contact sheet), the fits (error against the
+truth), the bake (frames, failures, quality against the truth), the selection figures, training (curves),
+the evaluation tables of ``RUN/metrics.json``, a visual comparison of the avatar with the truth and both
+baselines in novel poses, the animated poses, and the real-time package. The run's ``config.json``
+leads to its dataset, whose ``bake.json`` leads to the capture and the fits.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avh.errors import AvhError
+from avh.storage import atomic_path, read_json
+
+COMPARED = 3
+"""Novel poses the visual comparison shows."""
+
+STYLE = """
+body { font: 14px/1.45 system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
+h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ddd; margin-top: 2em; }
+table { border-collapse: collapse; margin: .6em 0 1.2em; } th, td { padding: 3px 10px; text-align: right; }
+th:first-child, td:first-child { text-align: left; } tr:nth-child(even) { background: #f6f6f6; }
+figure { display: inline-block; margin: 4px; text-align: center; font-size: 12px; vertical-align: top; }
+img { max-width: 100%; image-rendering: auto; } .maps img { width: 160px; image-rendering: pixelated; }
+.note { color: #666; } code { background: #f2f2f2; padding: 0 3px; }
+"""
+
+
+def _png_uri(image: np.ndarray | bytes) -> str:
+    if isinstance(image, np.ndarray):
+        import cv2
+
+        ok, data = cv2.imencode(".png", np.ascontiguousarray(image[..., ::-1]))
+        if not ok:
+            raise AvhError("could not encode a report image as PNG")
+        image = data.tobytes()
+    return "data:image/png;base64," + base64.b64encode(image).decode()
+
+
+def figure(image: np.ndarray | bytes | Path, caption: str = "") -> str:
+    """An inline image with a caption."""
+    data = image.read_bytes() if isinstance(image, Path) else image
+    cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""
+    return f'<figure><img src="{_png_uri(data)}" alt="{html.escape(caption)}">{cap}</figure>'
+
+
+def table(header: list[str], rows: list[list[Any]]) -> str:
+    """An HTML table; cells are escaped unless they are already marked up (start with ``<``)."""
+
+    def cell(value: Any, tag: str) -> str:
+        text = str(value)
+        return f"<{tag}>{text if text.startswith('<') else html.escape(text)}</{tag}>"
+
+    head = "".join(cell(h, "th") for h in header)
+    body = "".join("<tr>" + "".join(cell(v, "td") for v in row) + "</tr>" for row in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def metrics_table(metrics: dict[str, dict[str, float]]) -> str:
+    """Predictors × (PSNR, mm, loss), the best of each column in bold."""
+    best_psnr = max(m["psnr_db"] for m in metrics.values())
+    best_mm = min(m["displacement_mm"] for m in metrics.values())
+    rows = []
+    for name, m in metrics.items():
+        psnr, mm = f"{m['psnr_db']:.2f}", f"{m['displacement_mm']:.2f}"
+        psnr = f"<b>{psnr}</b>" if m["psnr_db"] == best_psnr else psnr
+        mm = f"<b>{mm}</b>" if m["displacement_mm"] == best_mm else mm
+        rows.append([name.replace("_", " "), psnr, mm, f"{m['loss']:.3e}"])
+    return table(["predictor", "texture PSNR (dB)", "displacement error (mm)", "loss"], rows)
+
+
+def _section(title: str, *parts: str) -> str:
+    return f"<h2>{html.escape(title)}</h2>\n" + "\n".join(parts)
+
+
+def _p(text: str) -> str:
+    return f"<p>{html.escape(text)}</p>"
+
+
+def capture_section(capture_dir: Path) -> str:
+    from avh.capture.layout import read_capture
+
+    capture = read_capture(capture_dir)
+    broken = sorted(capture.broken_frames)
+    parts = [_p(f"{capture_dir}: {len(capture.frames)} frames, body model {capture.body_model}"
+                + (f", broken frames {broken}" if broken else "")
+                + (", with ground truth (synthetic)" if capture.has_ground_truth else "") + ".")]  # fmt: skip
+    if (capture_dir / "contact_sheet.png").is_file():
+        parts.append(figure(capture_dir / "contact_sheet.png", "a few scans of the capture"))
+    return _section("Capture", *parts)
+
+
+def fits_section(fits_dir: Path) -> str:
+    from avh.fit.stage import frame_records, truth_means
+
+    records = frame_records(fits_dir)
+    if not records:
+        return ""
+    kept = [r for r in records.values() if not r.get("refined", True)]
+    rows = [["frames refined", len(records) - len(kept)], ["frames keeping the provided fit", len(kept)],
+            ["data residual before → after (mean)",
+             f"{np.mean([r['residual_before'] for r in records.values()]):.3f} → "
+             f"{np.mean([r['residual_after'] for r in records.values()]):.3f}"]]  # fmt: skip
+    truth = truth_means(records.values())
+    if truth:
+        rows.append(
+            [
+                "vertex error against the truth, mean (mm)",
+                f"{truth['vertex_error_mean_mm_before']:.1f} → {truth['vertex_error_mean_mm_after']:.1f}",
+            ]
+        )
+        rows.append(
+            [
+                "joint angle error (°)",
+                f"{truth['joint_angle_error_deg_before']:.2f} → {truth['joint_angle_error_deg_after']:.2f}",
+            ]
+        )
+    return _section("Fits", _p(f"{fits_dir}: the body refined to the scans, one shape for the sequence."),
+                    table(["", "value"], rows))  # fmt: skip
+
+
+def bake_section(dataset: Path, index: dict) -> str:
+    bake = read_json(dataset / "bake.json")
+    rows = [["frames baked", len(bake["frames"])], ["mean confidence κ", f"{bake['mean_confidence']:.3f}"],
+            ["seconds per frame", f"{bake['mean_seconds']:.2f}"],
+            ["training / validation frames", f"{len(index['train'])} / {len(index['val'])}"]]  # fmt: skip
+    parts = [_p(f"{dataset}: {index['resolution']}² maps of the {index.get('body_model', '?')} body."),
+             table(["", "value"], rows)]  # fmt: skip
+    if bake["failed"]:
+        parts.append(
+            table(["failed frame", "reason"], [[f, why] for f, why in sorted(bake["failed"].items())])
+        )
+    if (dataset / "metrics.json").is_file():
+        overall = read_json(dataset / "metrics.json")["overall"]
+        parts.append(_p("The baked maps against the ground truth:"))
+        parts.append(table(["", "value"], [
+            ["coverage", f"{overall['coverage']:.1%}"],
+            ["texture PSNR, confident texels (dB)", f"{overall['psnr_confident_db']:.2f}"],
+            ["surface error, mean / p95 (mm)",
+             f"{overall['surface_error_mean_mm']:.2f} / {overall['surface_error_p95_mm']:.2f}"],
+        ]))  # fmt: skip
+    return _section("Bake", *parts)
+
+
+def training_section(run: Path, config: dict) -> str:
+    from avh.report.figures import training_curves
+
+    model, train = config["model"], config["train"]
+    log = run / "log.csv"
+    parts = [_p(f"{run}: {model['resolution']}² maps, fc {model['fc']}, latent {model['latent']}, "
+                f"base {model.get('base', 'constant')}, {train['epochs']} epochs at batch "
+                f"{train['batch_size']}, learning rate {train['lr']}.")]  # fmt: skip
+    if log.is_file():
+        seconds = [float(line.rsplit(",", 1)[1]) for line in log.read_text().splitlines()[1:]]
+        parts.append(_p(f"{len(seconds)} epochs logged, {seconds[-1]:.0f} s of training."))
+        parts.append(figure(training_curves(log)))
+    return _section("Training", *parts)
+
+
+def evaluation_section(metrics: dict) -> str:
+    parts = [_p(f"Validation frames {metrics['frames']}, against their baked maps:"),
+             metrics_table(metrics["metrics"])]  # fmt: skip
+    truth = metrics.get("truth", {})
+    if "metrics" in truth:
+        parts += [_p(f"{len(truth['frames'])} held-out frames (more than {truth['gap']} frames from every "
+                     "training frame, in poses no training frame has), against the ground truth:"),
+                  metrics_table(truth["metrics"])]  # fmt: skip
+    novel = metrics.get("novel")
+    if novel:
+        parts += [_p(f"{novel['poses']} novel poses of a fresh motion (seed {novel['seed']}), against the "
+                     "ground truth:"), metrics_table(novel["metrics"])]  # fmt: skip
+        for key, where in (("within_reach", "within"), ("beyond_reach", "beyond")):
+            if key in novel:
+                parts += [_p(f"{novel[key]['poses']} of them {where} the training poses' reach "
+                             f"({novel['reach']:.3f}):"), metrics_table(novel[key]["metrics"])]  # fmt: skip
+    return _section("Evaluation", *parts)
+
+
+def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, seed: int | None) -> str:
+    """``count`` novel poses of a fresh motion (``seed``: the evaluation's), compared with their truth."""
+    from avh.capture.layout import read_capture
+    from avh.model.data import downsample, open_dataset
+    from avh.model.evaluate import mean_maps, model_predictor, nearest_frame, pose_distances, pose_reach
+    from avh.model.truth import novel_dataset
+    from avh.report.figures import ERROR_SCALE_MM, comparison
+    from avh.synth.synthesize import load_run
+
+    loaded = load_run(run)
+    train = downsample(open_dataset(dataset).train, loaded.resolution)
+    truth, seed = novel_dataset(read_capture(capture_dir), count, loaded.resolution, loaded.shape, seed)
+    distance, reach = pose_distances(train, truth.pose).tolist(), pose_reach(train)
+    predictors = {"model": model_predictor(loaded.model), "nearest frame": nearest_frame(train),
+                  "mean maps": mean_maps(train)}  # fmt: skip
+    parts = [
+        _p(
+            f"{count} poses of a fresh motion (seed {seed}): the avatar (the body in the pose plus the "
+            "displacement, with the texture) from the true maps, from the network and from both baselines, "
+            "with each one's PSNR and mm on that pose. Below: the true texture map and each predictor's "
+            f"displacement error in UV space (black 0, white ≥ {ERROR_SCALE_MM:.0f} mm)."
+        )
+    ]
+    for k, (renders, maps) in enumerate(comparison(loaded, predictors, truth)):
+        where = "within" if distance[k] <= reach else "beyond"
+        parts.append(
+            f"<h3>pose {k + 1}: {distance[k]:.3f} from the nearest training pose ({where} the reach, "
+            f"{reach:.3f})</h3><div>"
+            + "".join(figure(p.image, p.caption) for p in renders)
+            + '</div><div class="maps">'
+            + "".join(figure(p.image, p.caption) for p in maps)
+            + "</div>"
+        )
+    return _section("The avatar against the truth", *parts)
+
+
+def animation_section(animation: Path) -> str:
+    summary = read_json(animation / "animate.json")
+    previews = [(name, Path(p["preview"])) for name, p in summary["poses"].items() if "preview" in p]
+    parts = [_p(f"{animation}: {len(summary['poses'])} poses, {summary['vertices']} vertices each "
+                f"(subdivision {summary['subdivision_levels']}), {summary['seconds']:.1f} s.")]  # fmt: skip
+    parts += [figure(path, name) for name, path in previews if path.is_file()]
+    return _section("Animated poses", *parts)
+
+
+def package_section(avatar: Path) -> str:
+    spec = read_json(avatar / "avatar.json")
+    files = [[p.name, f"{p.stat().st_size / 1e6:.2f} MB"] for p in sorted(avatar.iterdir()) if p.is_file()]
+    return _section("Real-time package", _p(
+        f"{avatar}: the network as ONNX (opset {spec['onnx']['opset']}), the skinned body "
+        f"({spec['body']['vertices']} vertices, {spec['body']['influences']} weights each) and avatar.json, "
+        "which says how an engine drives them."), table(["file", "size"], files))  # fmt: skip
+
+
+def write_report(
+    run: str | os.PathLike,
+    out: str | os.PathLike | None = None,
+    figures: str | os.PathLike | None = None,
+    animation: str | os.PathLike | None = None,
+    avatar: str | os.PathLike | None = None,
+    compared: int = COMPARED,
+) -> Path:
+    """Write the report of ``run`` (module docstring) to ``out`` (default ``RUN/report.html``), with the
+    selection ``figures`` folder, an ``avh animate`` folder and an ``avh export-avatar`` folder when given;
+    returns its path."""
+    run = Path(run)
+    if not (run / "config.json").is_file():
+        raise AvhError(f"{run}: not a run folder (no config.json)")
+    config = read_json(run / "config.json")
+    dataset = Path(config["dataset"])
+    index = read_json(dataset / "dataset.json")
+    bake = read_json(dataset / "bake.json") if (dataset / "bake.json").is_file() else {}
+    capture_dir = Path(index["capture"]) if index.get("capture") else None
+    parts = [f"<h1>avh report: {html.escape(str(run))}</h1>",
+             _p(f"Written {time.strftime('%Y-%m-%d %H:%M')} by avh report.")]  # fmt: skip
+    if capture_dir is not None and capture_dir.is_dir():
+        parts.append(capture_section(capture_dir))
+    if bake.get("fits") and Path(bake["fits"]).is_dir():
+        parts.append(fits_section(Path(bake["fits"])))
+    if bake:
+        parts.append(bake_section(dataset, index))
+    if figures is not None:
+        pngs = sorted(Path(figures).glob("*.png"))
+        parts.append(_section("Selection", *(figure(p, p.stem.replace("_", " ")) for p in pngs)))
+    parts.append(training_section(run, config))
+    metrics = read_json(run / "metrics.json") if (run / "metrics.json").is_file() else None
+    if metrics is None:
+        parts.append(_section("Evaluation", _p(f"no {run / 'metrics.json'}: run `avh evaluate {run}`.")))
+    else:
+        parts.append(evaluation_section(metrics))
+        if "novel" in metrics and compared > 0 and capture_dir is not None:
+            parts.append(comparison_section(run, dataset, capture_dir, compared, metrics["novel"]["seed"]))
+    if animation is not None:
+        parts.append(animation_section(Path(animation)))
+    if avatar is not None:
+        parts.append(package_section(Path(avatar)))
+    page = (
+        f"<!doctype html>\n<html><head><meta charset='utf-8'><title>avh report</title><style>{STYLE}</style>"
+    )
+    page += "</head><body>\n" + "\n".join(p for p in parts if p) + "\n</body></html>\n"
+    path = Path(out) if out is not None else run / "report.html"
+    with atomic_path(path) as tmp:
+        tmp.write_text(page, encoding="utf-8")
+    return path

@@ -1,0 +1,83 @@
+import base64
+import re
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from avh.cli import app
+from avh.errors import AvhError
+from avh.model.data import smooth_maps
+from avh.model.evaluate import mean_maps
+from avh.report.figures import comparison, training_curves
+from avh.report.page import figure, metrics_table, write_report
+from avh.synth.synthesize import load_run
+
+
+def test_figures_are_inline_pngs_in_rgb_order():
+    image = np.zeros((4, 6, 3), np.uint8)
+    image[..., 0] = 200  # red
+    html = figure(image, "a <red> square")
+    data = base64.b64decode(re.search(r'src="data:image/png;base64,([^"]+)"', html).group(1))
+    decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    np.testing.assert_array_equal(decoded, image)
+    assert "a &lt;red&gt; square" in html
+
+
+def test_metrics_table_marks_the_best_of_each_column():
+    metrics = {
+        "model": {"psnr_db": 30.0, "displacement_mm": 2.5, "loss": 1e-3},
+        "nearest_frame": {"psnr_db": 29.0, "displacement_mm": 2.4, "loss": 2e-3},
+    }
+    html = metrics_table(metrics)
+    assert "<b>30.00</b>" in html and "<b>2.40</b>" in html
+    assert "<b>29.00</b>" not in html and "<b>2.50</b>" not in html
+    assert "nearest frame" in html
+
+
+def test_training_curves_plot_the_log(tiny_run):
+    png = training_curves(tiny_run / "log.csv")
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape[0] > 200 and image.shape[1] > 600
+
+
+def test_the_true_maps_render_exactly_as_the_truth(tiny_run):
+    run = load_run(tiny_run)
+    truth = smooth_maps(2, run.resolution, seed=5)
+
+    def oracle(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        rows = [int((truth.pose - p).abs().amax((1, 2)).argmin()) for p in pose]
+        return truth.texture[rows], truth.displacement[rows]
+
+    flat = smooth_maps(3, run.resolution, seed=9)
+    rows = comparison(run, {"oracle": oracle, "mean": mean_maps(flat)}, truth, height=64)
+    assert len(rows) == 2
+    for renders, maps in rows:
+        true, exact, other = renders
+        np.testing.assert_array_equal(exact.image, true.image)
+        assert exact.displacement_mm == 0 and exact.psnr_db == float("inf")
+        assert other.displacement_mm > 0.1 and (other.image != true.image).any()
+        assert (true.image != 255).mean() > 0.1  # the body fills the frame
+        assert maps[1].image.max() == 255  # outside the layout: white
+        inside = truth.valid[0, 0].numpy()
+        assert (maps[1].image[inside] == maps[1].image[inside][0]).all()  # zero error everywhere inside
+        assert not (maps[2].image[inside] == maps[1].image[inside][0]).all()
+
+
+def test_report_of_an_unevaluated_run_says_what_to_run(tiny_run, tmp_path):
+    page = write_report(tiny_run, tmp_path / "r.html").read_text()
+    assert "<h2>Training</h2>" in page and "1 epochs logged" in page
+    assert f"run `avh evaluate {tiny_run}`" in page
+
+
+def test_report_refuses_a_folder_that_is_not_a_run(tmp_path):
+    with pytest.raises(AvhError, match=f"{tmp_path}: not a run folder"):
+        write_report(tmp_path)
+
+
+def test_cli_writes_the_report(tiny_run, tmp_path):
+    result = CliRunner().invoke(app, ["report", str(tiny_run), "--out", str(tmp_path / "r.html")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "r.html").read_text().startswith("<!doctype html>")
