@@ -24,7 +24,8 @@ app = typer.Typer(
 )
 body_app = typer.Typer(help="Body models: inspect their mesh, UV layout and joints.", no_args_is_help=True)
 app.add_typer(body_app, name="body")
-capture_app = typer.Typer(help="Capture folders: the synthetic performer.", no_args_is_help=True)
+capture_app = typer.Typer(help="Capture folders: import your own, or make the synthetic performer.",
+                          no_args_is_help=True)  # fmt: skip
 app.add_typer(capture_app, name="capture")
 
 
@@ -219,6 +220,27 @@ def animate_cmd(
     summary = animate(loaded, fits, out, AnimateConfig(subdivide=subdivide, format=format, preview=preview))
     typer.echo(f"{out}: {len(fits)} avatars ({summary['vertices']} vertices, {summary['subdivision_levels']} "
                f"subdivisions, {summary['resolution']}² maps) in {summary['seconds']:.1f} s")  # fmt: skip
+
+
+@capture_app.command("import")
+def capture_import(
+    scans: Annotated[Path, typer.Argument(help="folder of per-frame meshes (or of per-frame folders)")],
+    fits: Annotated[Path, typer.Option(help="EasyMocap SMPL output (folder or .json) or an AMASS .npz")],
+    out: Annotated[Path, typer.Option(help="the capture folder to write")],
+    body_model: Annotated[str, typer.Option(help="'anny' (fits retargeted) or 'smpl' (your files)")] = "anny",
+    world_up: Annotated[str, typer.Option(help="up axis of the scans' and fits' world: 'y' or 'z'")] = "y",
+    fps: Annotated[float | None, typer.Option(help="frame rate (default: the AMASS file's, else 25)")] = None,
+    person_id: Annotated[int | None, typer.Option(help="EasyMocap person (default: the first)")] = None,
+    workers: Annotated[int, typer.Option(help="scans converted in parallel")] = 2,
+) -> None:
+    """Make a capture folder from your scans and SMPL fits: frames matched by the number in their names,
+    scans rewritten as textured OBJ in the body model's axes, fits converted (retargeted onto anny)."""
+    from avh.capture.ingest import ImportConfig, import_capture
+
+    summary = import_capture(ImportConfig(scans, fits, out, body_model, world_up, fps, person_id, workers))
+    skipped = len(summary["scans_without_fit"]) + len(summary["fits_without_scan"])
+    typer.echo(f"{out}: {len(summary['frames'])} frames ({summary['converted']} scans converted, {skipped} "
+               f"frames without a scan or a fit skipped, see import.json)")  # fmt: skip
 
 
 @capture_app.command("synth")

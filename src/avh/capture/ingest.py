@@ -1,0 +1,194 @@
+"""``avh capture import``: a capture folder (:mod:`avh.capture.layout`) from a user's scans and SMPL fits.
+
+Scans: a folder of mesh files (``.obj`` with its MTL and texture, ``.glb``, ``.gltf``, ``.ply``) or of
+per-frame folders holding one mesh each; a frame's number is the last run of digits in the file's (or
+folder's) name, so ``take_000120.obj`` and ``120/mesh.ply`` are both frame 120. Fits: EasyMocap's SMPL
+output (a folder of per-frame JSON files numbered the same way, or one file) or an AMASS ``.npz``
+(frame i is row i). Frames with both a scan and a fit are imported; the others are listed in
+``import.json``.
+
+The capture keeps the body model's axes (anny: Z up; SMPL: Y up). ``world_up`` names the up axis of the
+scans' and fits' world (SMPL/AMASS: y; many multi-view EasyMocap calibrations: z), and one rotation ``M``
+about X takes that world into the body model's axes, for the scans and the fits alike. For anny the SMPL
+fits are retargeted (:func:`avh.body.retarget.retarget_motion`: poses, global rotation, anny's pelvis on
+SMPL's); its shape starts at anny's default, for ``avh fit`` to estimate. For SMPL the fits are copied
+(AMASS's pelvis-centred rotation turned into EasyMocap's origin convention), the shape is the mean betas.
+Each scan is read, checked (it needs a texture), rotated and written as ``scan.obj`` + ``.mtl`` + ``.png``;
+a rerun skips the frames already written, and ``capture.json`` is written last.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import roma
+import torch
+
+from avh.body.base import BodyModel
+from avh.body.motion import Motion, read_amass, read_easymocap
+from avh.body.retarget import Y_UP_TO_Z_UP, retarget_motion
+from avh.capture.layout import CAPTURE_FILE, FrameFit, find_scan, frame_name, write_fit, write_shape
+from avh.capture.scan_io import SCAN_SUFFIXES, load_scan, obj_faces_text, obj_uv_text, write_obj
+from avh.errors import AvhError
+from avh.parallel import map_frames
+from avh.storage import write_json, write_png
+
+UP_AXES = ("y", "z")
+LAST_NUMBER = re.compile(r"(\d+)\D*$")
+
+
+@dataclass
+class ImportConfig:
+    scans: Path
+    """Folder of per-frame meshes, or of per-frame folders with one mesh each."""
+    fits: Path
+    """EasyMocap SMPL output (folder of per-frame JSON, or one file) or an AMASS ``.npz``."""
+    out: Path
+    """The capture folder to write."""
+    body_model: str = "anny"
+    world_up: str = "y"
+    """Up axis of the scans' and fits' world."""
+    fps: float | None = None
+    """Frame rate (default: the AMASS file's, else 25)."""
+    person_id: int | None = None
+    """EasyMocap person to import (default: the first person of the first frame)."""
+    workers: int = 1
+
+
+def frame_number(path: Path) -> int:
+    """The last run of digits in ``path``'s name (without its suffix)."""
+    match = LAST_NUMBER.search(path.stem if path.is_file() else path.name)
+    if match is None:
+        raise AvhError(f"{path}: no frame number in the name (expected e.g. frame_000120{path.suffix})")
+    return int(match.group(1))
+
+
+def _numbered(paths: list[Path], what: str) -> dict[int, Path]:
+    numbered: dict[int, Path] = {}
+    for path in paths:
+        number = frame_number(path)
+        if number in numbered:
+            raise AvhError(f"{path}: frame {number} again (also {numbered[number].name}); one {what} a frame")
+        numbered[number] = path
+    return numbered
+
+
+def scan_files(folder: Path) -> dict[int, Path]:
+    """Frame number → mesh file of a scans folder (module docstring)."""
+    if not folder.is_dir():
+        raise AvhError(f"{folder}: scans folder not found")
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SCAN_SUFFIXES)
+    if files:
+        return _numbered(files, "scan")
+    dirs = sorted(p for p in folder.iterdir() if p.is_dir())
+    if not dirs:
+        raise AvhError(f"{folder}: no scans ({', '.join(SCAN_SUFFIXES)} files, or one folder per frame)")
+    return {number: find_scan(d) for number, d in _numbered(dirs, "folder").items()}
+
+
+def read_fits(path: Path, fps: float | None, person_id: int | None) -> tuple[Motion, list[int]]:
+    """The SMPL motion of a fits path (module docstring) and each row's frame number."""
+    if path.suffix.lower() == ".npz":
+        motion = read_amass(path)
+        if fps is not None:
+            motion.fps = fps
+        return motion, list(range(motion.n_frames))
+    motion = read_easymocap(path, person_id, fps or 25.0)
+    files = sorted(path.glob("*.json")) if path.is_dir() else [path]
+    return motion, list(_numbered(files, "fit file"))
+
+
+def world_rotation(world_up: str, body_up: str) -> np.ndarray:
+    """(3, 3) rotation about X taking a ``world_up`` world into a ``body_up`` body model's axes."""
+    if world_up not in UP_AXES:
+        raise AvhError(f"the world's up axis must be one of {', '.join(UP_AXES)}, got {world_up!r}")
+    if world_up == body_up:
+        return np.eye(3)
+    return Y_UP_TO_Z_UP if world_up == "y" else Y_UP_TO_Z_UP.T
+
+
+def body_fits(motion: Motion, body: BodyModel, smpl: BodyModel | None, rotation: np.ndarray) -> Motion:
+    """The motion as fits of ``body`` in the capture's world (``rotation`` applied to the user's world):
+    retargeted for anny (``smpl``, when given, places SMPL's pelvis exactly), origin-centred for SMPL."""
+    if body.name == "anny":
+        motion = retarget_motion(motion, body, smpl)  # world: C · user's world
+        rotation = rotation @ Y_UP_TO_Z_UP.T
+    else:
+        motion = motion.to_origin(body)
+    m = torch.as_tensor(rotation, dtype=torch.float64)
+    glob = m @ roma.rotvec_to_rotmat(torch.as_tensor(motion.global_rotation, dtype=torch.float64))
+    return replace(motion, global_rotation=roma.rotmat_to_rotvec(glob).numpy().astype(np.float32),
+                   translation=(motion.translation @ rotation.T).astype(np.float32))  # fmt: skip
+
+
+def convert_scan(task: tuple[Path, Path, np.ndarray]) -> int:
+    """Read one scan, rotate it into the capture's axes and write ``folder/scan.obj`` (+ .mtl, .png);
+    returns its triangle count."""
+    source, folder, rotation = task
+    mesh = load_scan(source)
+    if not mesh.has_texture:
+        raise AvhError(f"{source}: the scan has no texture (an OBJ with map_Kd, or a textured GLB/PLY)")
+    write_png(folder / "scan.png", mesh.texture, compression=1)
+    vertices = np.asarray(mesh.vertices, np.float64) @ rotation.T
+    write_obj(folder / "scan.obj", vertices, obj_uv_text(mesh.uv), obj_faces_text(mesh.faces, mesh.uv_faces),
+              "scan.png")  # fmt: skip
+    return len(mesh.faces)
+
+
+def import_capture(
+    config: ImportConfig, body: BodyModel | None = None, smpl: BodyModel | None = None
+) -> dict:
+    """Write the capture folder ``config.out`` (module docstring); returns ``import.json``'s contents.
+    ``body``: the body model (default: ``config.body_model`` loaded); ``smpl``: the user's SMPL model, for
+    the exact pelvis when retargeting onto anny."""
+    from avh.body import load_body
+
+    start = time.perf_counter()
+    out = Path(config.out)
+    body = body or load_body(config.body_model)
+    scans = scan_files(Path(config.scans))
+    motion, numbers = read_fits(Path(config.fits), config.fps, config.person_id)
+    frames = sorted(set(scans) & set(numbers))
+    if not frames:
+        raise AvhError(f"{config.scans} (frames {min(scans)}–{max(scans)}) and {config.fits} (frames "
+                       f"{min(numbers)}–{max(numbers)}) have no frame number in common")  # fmt: skip
+    rotation = world_rotation(config.world_up, body.up_axis)
+    fits = body_fits(motion, body, smpl, rotation)
+    row = {n: i for i, n in enumerate(numbers)}
+    for f in frames:
+        i = row[f]
+        write_fit(out / "fits" / f"{frame_name(f)}.json",
+                  FrameFit(fits.poses[i], fits.global_rotation[i], fits.translation[i]))  # fmt: skip
+    shape = body.default_shape() if body.name == "anny" else torch.as_tensor(motion.betas_for(body.shape_dim))
+    write_shape(out / "fits" / "shape.json", body.name, shape.detach().numpy())
+    if Path(config.fits).is_dir():  # keep EasyMocap's own files beside the converted fits
+        for f, path in zip(numbers, sorted(Path(config.fits).glob("*.json")), strict=True):
+            if f in scans:
+                (out / "fits" / "easymocap").mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(path, out / "fits" / "easymocap" / f"{frame_name(f)}.json")
+    todo = [(scans[f], out / "scans" / frame_name(f), rotation) for f in frames
+            if not (out / "scans" / frame_name(f) / "scan.obj").is_file()]  # fmt: skip
+    triangles = {task[1].name: n for task, n in map_frames(convert_scan, todo, config.workers)}
+    summary = {
+        "scans": str(Path(config.scans).resolve()),
+        "fits": str(Path(config.fits).resolve()),
+        "body_model": body.name,
+        "world_up": config.world_up,
+        "world_to_capture": np.round(rotation, 6).tolist(),
+        "frames": frames,
+        "scans_without_fit": sorted(set(scans) - set(numbers)),
+        "fits_without_scan": sorted(set(numbers) - set(scans)),
+        "converted": len(todo),
+        "triangles": triangles,
+        "seconds": round(time.perf_counter() - start, 2),
+    }
+    write_json(out / "import.json", summary)
+    write_json(out / CAPTURE_FILE, {"format": "avh-capture", "version": 1, "fps": fits.fps,
+                                    "body_model": body.name, "frames": frames})  # fmt: skip
+    return summary
+
