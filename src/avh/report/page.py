@@ -30,8 +30,7 @@ h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ddd; margin-top: 2em; }
 table { border-collapse: collapse; margin: .6em 0 1.2em; } th, td { padding: 3px 10px; text-align: right; }
 th:first-child, td:first-child { text-align: left; } tr:nth-child(even) { background: #f6f6f6; }
 figure { display: inline-block; margin: 4px; text-align: center; font-size: 12px; vertical-align: top; }
-img { max-width: 100%; image-rendering: auto; } .maps img { width: 160px; image-rendering: pixelated; }
-.note { color: #666; } code { background: #f2f2f2; padding: 0 3px; }
+img { max-width: 100%; } .maps img { width: 160px; image-rendering: pixelated; }
 """
 
 
