@@ -45,7 +45,10 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert summary["fit"]["frames"] == len(baked) < 40  # only the frames the bake needed were fitted
     fit = summary["fit"]["truth"]
     assert fit["vertex_error_mean_mm_after"] < fit["vertex_error_mean_mm_before"]
-    assert {p.name for p in (tmp_path / "avatar").iterdir()} == {"avatar.onnx", "body.glb", "avatar.json"}
+    package = {p.name for p in (tmp_path / "avatar").iterdir()}
+    assert package == {"avatar.onnx", "body.glb", "avatar.json", "motion.json"}
+    clip = json.loads((tmp_path / "avatar" / "motion.json").read_text())
+    assert (clip["fps"], clip["frames"], len(clip["pose"][0])) == (25, 40, 23)  # the capture's fits
     model = onnx.load(str(tmp_path / "avatar" / "avatar.onnx"))
     assert model.opset_import[0].version == 15
     for name in ("selected_poses.png", "selection_coverage.png"):

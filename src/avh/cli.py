@@ -159,14 +159,19 @@ def export_avatar_cmd(
     run: Annotated[Path, typer.Argument(help="run folder written by 'avh train' (an anny run)")],
     out: Annotated[Path, typer.Option(help="folder for avatar.onnx, body.glb and avatar.json")],
     influences: Annotated[int, typer.Option(help="skin weights per vertex: 4 (three.js) or 8 (exact)")] = 4,
+    motion: Annotated[
+        Path | None, typer.Option(help="clip for motion.json: fits folder, or SMPL motion (.npz, EasyMocap)")
+    ] = None,
+    fps: Annotated[float | None, typer.Option(help="--motion: frame rate (default: the clip's)")] = None,
 ) -> None:
-    """Export a run as a real-time avatar package: the network (ONNX), the skinned body (GLB) and how an
-    engine drives them (JSON)."""
+    """Export a run as a real-time avatar package: the network (ONNX), the skinned body (GLB), how an
+    engine drives them (JSON), and optionally a motion clip to play."""
     from avh.synth.package import export_avatar
 
-    spec = export_avatar(run, out, influences)
+    spec = export_avatar(run, out, influences, motion, fps)
+    clip = f", motion.json ({spec['motion']['frames']} frames)" if "motion" in spec else ""
     typer.echo(f"{out}: avatar.onnx, body.glb ({spec['body']['vertices']} vertices, {len(spec['joints'])} "
-               f"pose joints), avatar.json")  # fmt: skip
+               f"pose joints), avatar.json{clip}")  # fmt: skip
 
 
 @app.command("animate")

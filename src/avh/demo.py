@@ -5,7 +5,8 @@ OUT/capture/    the synthetic capture (scans, fits, ground truth)        avh cap
 OUT/fits/       the refined fits of the frames baked, the shared shape    avh fit (on demand)
 OUT/bake/       maps of the selected frames, selection, dataset, metrics  avh bake --frames selected
 OUT/run/        the trained network, logs, metrics against baselines     avh train, avh evaluate
-OUT/avatar/     the real-time package: network (ONNX), skinned body (GLB)  avh export-avatar
+OUT/avatar/     the real-time package: network (ONNX), skinned body (GLB),  avh export-avatar --motion
+                the capture's fits as a clip (avh view OUT/avatar plays it)
 OUT/animation/  GLB avatars and previews of a few held-out poses          avh animate
 OUT/figures/    the selected poses, and how they cover the pose space
 ```
@@ -92,7 +93,7 @@ def run_demo(
     clock = time.perf_counter()
     log.info("4/5 evaluation and the avatar package (ONNX, skinned GLB)")
     evaluation = evaluate_run(out / "run")
-    export_avatar(out / "run", out / "avatar")
+    export_avatar(out / "run", out / "avatar", motion=synth.out / "fits")
     seconds["evaluate_export"] = time.perf_counter() - clock
     log.info("%s", report(evaluation))
 

@@ -241,3 +241,41 @@ def test_frame_recipe_places_the_displaced_avatar(package, anny_body, skin_verte
     expected = scale * (body + sample_map(displacement, avh_uv)) @ global_rotation.T
     np.testing.assert_allclose(world, (expected + translation) @ AXES.T, atol=5e-3)
     assert np.abs(world - (expected + translation) @ AXES.T).mean() < 1e-4
+
+
+def test_a_clip_from_fits_or_an_smpl_motion_goes_into_motion_json(tmp_path, anny_run, anny_body):
+    from avh.body.motion import Motion, write_easymocap
+    from avh.capture.layout import FrameFit, write_fit
+    from avh.synth.stage import read_motion_fits
+
+    fits = tmp_path / "capture" / "fits"
+    rng = np.random.default_rng(5)
+    for f in range(3):
+        write_fit(fits / f"{f:06d}.json", FrameFit(rng.uniform(-0.3, 0.3, (23, 3)), rng.uniform(-1, 1, 3),
+                                                   rng.uniform(-1, 1, 3), 1.0 + f / 10))  # fmt: skip
+    (tmp_path / "capture" / "capture.json").write_text(json.dumps({"fps": 30}))
+    args = ["export-avatar", str(anny_run), "--out", str(tmp_path / "p"), "--motion", str(fits)]
+    result = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert result.exit_code == 0 and "motion.json (3 frames)" in result.output, result.output
+    spec = json.loads((tmp_path / "p" / "avatar.json").read_text())
+    clip = json.loads((tmp_path / "p" / spec["motion"]["file"]).read_text())
+    assert (spec["motion"]["fps"], spec["motion"]["frames"]) == (30, 3)
+    assert (clip["format"], clip["fps"], clip["names"][-1]) == ("avh-motion 1", 30, "000002")
+    written = json.loads((fits / "000002.json").read_text())
+    np.testing.assert_allclose(clip["pose"][2], written["pose"], atol=1e-6)
+    np.testing.assert_allclose(clip["global_rotation"][2], written["global_rotation"], atol=1e-6)
+    np.testing.assert_allclose(clip["translation"][2], written["translation"], atol=1e-6)
+    assert clip["scale"] == [1.0, 1.1, 1.2]
+
+    poses = np.zeros((4, 23, 3))
+    poses[:, 17, 2] = np.linspace(0.0, 1.2, 4)
+    write_easymocap(tmp_path / "mocap", Motion(poses, np.zeros((4, 3)), np.zeros((4, 3)), None, 30, "origin"))
+    spec = export_avatar(anny_run, tmp_path / "p", motion=tmp_path / "mocap", fps=50)  # EasyMocap has none
+    clip = json.loads((tmp_path / "p" / "motion.json").read_text())
+    expected = read_motion_fits(tmp_path / "mocap", anny_body)
+    assert (spec["motion"]["fps"], clip["frames"]) == (50, 4)
+    np.testing.assert_allclose(clip["pose"][3], expected["000003"].pose, atol=1e-6)  # retargeted onto anny
+    export_avatar(anny_run, tmp_path / "p")  # no clip now: no stale motion.json
+    assert not (tmp_path / "p" / "motion.json").exists()
+    with pytest.raises(AvhError, match="frame rate must be positive"):
+        export_avatar(anny_run, tmp_path / "q", motion=fits, fps=0)

@@ -4,6 +4,7 @@
 DIR/avatar.onnx    the network: pose (1, 23, 3) → texture and displacement maps
 DIR/body.glb       the run's body (anny, in the run's shape), skinned, in its rest pose, glTF's Y-up axes
 DIR/avatar.json    how to drive it: tensors, UV convention, joints → glTF nodes, the per-frame recipe
+DIR/motion.json    optional (``motion``): a clip to play, per frame the pose and the global placement
 ```
 
 The GLB holds the skin (``valid_faces``), its vertices split at UV seams, v written as 1 − v, anny's
@@ -31,19 +32,25 @@ import torch
 from PIL import Image
 
 from avh.body.anny import SMPL_TO_ANNY, AnnyBody
+from avh.body.motion import read_motion
+from avh.capture.layout import CAPTURE_FILE, FrameFit
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh, vertex_normals
 from avh.geometry.uv import texel_map
 from avh.model.export import export_onnx
 from avh.model.network import DISPLACEMENT_RANGE
-from avh.storage import atomic_path, write_json
+from avh.storage import atomic_path, read_json, write_json
 from avh.synth.avatar import fill_outside, nearest_valid
 from avh.synth.export import GLTF_AXES, split_seams
+from avh.synth.stage import motion_fits, read_poses
 from avh.synth.synthesize import Run, load_run, synthesize
 
 AXES = GLTF_AXES["z"]
 """anny (x, y, z) → glTF (x, z, −y)."""
 FLOAT, USHORT, UINT = 5126, 5123, 5125
+CLIP_FPS = 25.0
+"""Frame rate of a fits folder's clip when no capture.json beside it says otherwise (the synthetic
+performer's)."""
 
 
 @dataclass
@@ -302,6 +309,58 @@ def avatar_spec(run: Run, skin: SkinnedBody, nodes: list[list[int]], names: list
     }  # fmt: skip
 
 
+MOTION_SPEC = {
+    "file": "motion.json",
+    "layout": "{'format': 'avh-motion 1', 'fps': f, 'frames': T, 'names': [T], 'pose': [T][23][3], "
+              "'global_rotation': [T][3], 'translation': [T][3], 'scale': [T]}: per frame the network's "
+              "pose input (axis-angle, anny's axes, 'joints' order) and the global placement in anny's "
+              "axes ('global_transform')",
+    "playback": "frame k at time k / fps; loop",
+}  # fmt: skip
+"""avatar.json's description of motion.json (present when the package has a clip)."""
+
+
+def read_clip(
+    path: str | os.PathLike, run: Run, fps: float | None = None
+) -> tuple[dict[str, FrameFit], float]:
+    """A clip for ``run``'s body and its frame rate: a folder of ``NNNNNN.json`` fits (a capture's
+    ``fits/``, ``avh fit``'s output; ``fps`` default: the capture's beside it, else 25) or an SMPL motion
+    (AMASS ``.npz``, EasyMocap JSON; retargeted as ``avh animate --motion`` does; default: its rate)."""
+    path = Path(path)
+    fit_files = sorted(p for p in path.glob("*.json") if p.stem.isdigit()) if path.is_dir() else []
+    first = read_json(fit_files[0]) if fit_files else None
+    if isinstance(first, dict) and "pose" in first:
+        fits = read_poses(path, len(run.body.pose_joints))
+        capture = path.parent / CAPTURE_FILE
+        rate = read_json(capture).get("fps", CLIP_FPS) if capture.is_file() else CLIP_FPS
+    else:
+        motion = read_motion(path)
+        fits, rate = motion_fits(motion, run.body), motion.fps
+    rate = float(fps if fps is not None else rate)
+    if not rate > 0:
+        raise AvhError(f"{path}: the clip's frame rate must be positive, got {rate}")
+    return fits, rate
+
+
+def motion_document(fits: dict[str, FrameFit], fps: float) -> dict:
+    """The contents of ``motion.json`` (``MOTION_SPEC``), angles and metres rounded to 1e-6."""
+
+    def rounded(values) -> list:
+        return np.round(np.asarray(values, np.float64), 6).tolist()
+
+    frames = list(fits.values())
+    return {
+        "format": "avh-motion 1",
+        "fps": fps,
+        "frames": len(frames),
+        "names": list(fits),
+        "pose": rounded([f.pose for f in frames]),
+        "global_rotation": rounded([f.global_rotation for f in frames]),
+        "translation": rounded([f.translation for f in frames]),
+        "scale": rounded([f.scale for f in frames]),
+    }
+
+
 def zero_pose_texture(run: Run) -> np.ndarray:
     """(R, R, 3) uint8: the network's texture at the zero pose, texels outside the layout filled."""
     body = run.body
@@ -311,9 +370,15 @@ def zero_pose_texture(run: Run) -> np.ndarray:
     return np.clip(np.rint(filled * 255), 0, 255).astype(np.uint8)
 
 
-def export_avatar(run: str | os.PathLike | Run, out: str | os.PathLike, influences: int = 4) -> dict:
-    """Write ``out/avatar.onnx``, ``out/body.glb`` and ``out/avatar.json`` (module docstring); returns the
-    JSON's contents."""
+def export_avatar(
+    run: str | os.PathLike | Run,
+    out: str | os.PathLike,
+    influences: int = 4,
+    motion: str | os.PathLike | None = None,
+    fps: float | None = None,
+) -> dict:
+    """Write ``out/avatar.onnx``, ``out/body.glb`` and ``out/avatar.json`` (module docstring), with
+    ``motion`` (:func:`read_clip`) ``out/motion.json`` too; returns avatar.json's contents."""
     run = run if isinstance(run, Run) else load_run(run)
     if not isinstance(run.body, AnnyBody):
         raise AvhError(f"{run.root}: export-avatar supports anny runs, this one's body is {run.body.name!r}")
@@ -325,5 +390,12 @@ def export_avatar(run: str | os.PathLike | Run, out: str | os.PathLike, influenc
         tmp.write_bytes(glb_bytes(doc, binary))
     export_onnx(run.model, out / "avatar.onnx")
     spec = avatar_spec(run, skin, pose_nodes(run.body, skin), names)
+    if motion is not None:
+        fits, rate = read_clip(motion, run, fps)
+        clip = motion_document(fits, rate)
+        write_json(out / MOTION_SPEC["file"], clip)
+        spec["motion"] = {**MOTION_SPEC, "fps": rate, "frames": clip["frames"]}
+    else:
+        (out / MOTION_SPEC["file"]).unlink(missing_ok=True)  # a clip of an earlier export
     write_json(out / "avatar.json", spec)
     return spec

@@ -21,6 +21,7 @@ import numpy as np
 
 from avh.body.anny import AnnyBody
 from avh.body.base import BodyModel
+from avh.body.motion import Motion, read_motion
 from avh.body.smpl import SMPLBody
 from avh.capture.layout import FrameFit, frame_name, read_fit
 from avh.errors import AvhError
@@ -76,20 +77,26 @@ def read_motion_fits(
     path: str | os.PathLike, body: BodyModel, every: int = 1, limit: int | None = None
 ) -> dict[str, FrameFit]:
     """The frames of an SMPL motion (an AMASS ``.npz``, or EasyMocap JSON: a file or a folder) as fits
-    of ``body``, named by their 6-digit frame index: retargeted onto anny (:mod:`avh.body.retarget`), or
-    placed about the model origin for an SMPL body; every ``every``-th frame, at most ``limit`` of them."""
-    from avh.body.motion import read_motion
+    of ``body`` (:func:`motion_fits`)."""
+    return motion_fits(read_motion(path), body, every, limit)
+
+
+def motion_fits(
+    motion: Motion, body: BodyModel, every: int = 1, limit: int | None = None
+) -> dict[str, FrameFit]:
+    """The frames of an SMPL ``motion`` as fits of ``body``, named by their 6-digit frame index:
+    retargeted onto anny (:mod:`avh.body.retarget`), or placed about the model origin for an SMPL body;
+    every ``every``-th frame, at most ``limit`` of them."""
     from avh.body.retarget import retarget_motion
 
     if every < 1 or (limit is not None and limit < 1):
         raise AvhError(f"every and limit must be at least 1, got {every} and {limit}")
-    motion = read_motion(path)
     if isinstance(body, AnnyBody):
         motion = retarget_motion(motion, body)
     elif isinstance(body, SMPLBody):
         motion = motion.to_origin(body)
     else:
-        raise AvhError(f"{path}: an SMPL motion drives anny or SMPL bodies, not {body.name!r}")
+        raise AvhError(f"{motion.source}: an SMPL motion drives anny or SMPL bodies, not {body.name!r}")
     frames = range(0, len(motion.poses), every)[:limit]
     return {frame_name(f): FrameFit(motion.poses[f], motion.global_rotation[f], motion.translation[f])
             for f in frames}  # fmt: skip
