@@ -174,6 +174,30 @@ def export_avatar_cmd(
                f"pose joints), avatar.json{clip}")  # fmt: skip
 
 
+@app.command("view")
+def view_cmd(
+    package: Annotated[Path, typer.Argument(help="avatar package folder written by 'avh export-avatar'")],
+    port: Annotated[int, typer.Option(help="local port to serve on (0: any free one)")] = 8765,
+    browser: Annotated[bool, typer.Option(help="open the viewer in the default web browser")] = True,
+) -> None:
+    """Serve the browser viewer (three.js + onnxruntime-web) and a package locally; Ctrl-C stops."""
+    import webbrowser
+
+    from avh.viewer import make_server, viewer_url
+
+    server = make_server(package, port)
+    url = viewer_url(server)
+    typer.echo(f"avh view: {package} at {url} (Ctrl-C to stop)")
+    if browser:
+        webbrowser.open(url)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
+
+
 @app.command("animate")
 def animate_cmd(
     run: Annotated[Path, typer.Argument(help="run folder written by 'avh train'")],

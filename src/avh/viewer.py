@@ -1,0 +1,115 @@
+"""``avh view``: serve the browser viewer (``viewer/`` at the repository root) and an avatar package over
+a local HTTP server.
+
+```
+/                 viewer/ (index.html, src/, node_modules/ installed by `npm ci --prefix viewer`)
+/avatar/          the package folder (avatar.json, avatar.onnx, body.glb, motion.json)
+```
+The viewer's URL is ``http://HOST:PORT/index.html?avatar=avatar/``. Every response is sent with the
+cross-origin isolation headers (COOP/COEP) that onnxruntime-web needs for multi-threaded WebAssembly,
+and uncached, so a re-exported package shows on reload.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import threading
+from collections.abc import Iterator
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+from avh.errors import AvhError
+
+VIEWER_DIR = Path(__file__).resolve().parents[2] / "viewer"
+"""The viewer's folder in a source checkout (``src/avh/viewer.py`` → ``viewer/``)."""
+PACKAGE_ROUTE = "/avatar/"
+MIME_TYPES = {
+    ".html": "text/html",
+    ".js": "text/javascript",
+    ".mjs": "text/javascript",
+    ".json": "application/json",
+    ".wasm": "application/wasm",
+    ".onnx": "application/octet-stream",
+    ".glb": "model/gltf-binary",
+    ".png": "image/png",
+    ".map": "application/json",
+}
+REQUIRED_MODULES = ("three", "onnxruntime-web")
+
+
+def check_viewer(viewer: Path = VIEWER_DIR) -> None:
+    """Raise :class:`AvhError` (one line) unless ``viewer`` and its installed node modules are there."""
+    if not (viewer / "index.html").is_file():
+        raise AvhError(f"{viewer}: the viewer is not there (avh view needs a source checkout of avh)")
+    missing = [m for m in REQUIRED_MODULES if not (viewer / "node_modules" / m / "package.json").is_file()]
+    if missing:
+        raise AvhError(f"{viewer / 'node_modules'} lacks {', '.join(missing)}: run `npm ci --prefix viewer` "
+                       f"in the repository root")  # fmt: skip
+
+
+def _handler(viewer: Path, package: Path) -> type[SimpleHTTPRequestHandler]:
+    class Handler(SimpleHTTPRequestHandler):
+        extensions_map = {**SimpleHTTPRequestHandler.extensions_map, **MIME_TYPES}
+
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, directory=str(viewer), **kwargs)
+
+        def translate_path(self, path: str) -> str:
+            route = unquote(urlsplit(path).path)
+            if route.startswith(PACKAGE_ROUTE):
+                self.directory = str(package)
+                path = "/" + route[len(PACKAGE_ROUTE) :]
+            return super().translate_path(path)
+
+        def end_headers(self) -> None:
+            self.send_header("Cross-Origin-Opener-Policy", "same-origin")
+            self.send_header("Cross-Origin-Embedder-Policy", "require-corp")
+            self.send_header("Cross-Origin-Resource-Policy", "same-origin")
+            self.send_header("Cache-Control", "no-store")
+            super().end_headers()
+
+        def log_message(self, format: str, *args) -> None:  # noqa: A002 (the base class's name)
+            pass
+
+    return Handler
+
+
+def make_server(
+    package: str | os.PathLike, port: int = 0, host: str = "127.0.0.1", viewer: Path = VIEWER_DIR
+) -> ThreadingHTTPServer:
+    """A bound, not yet serving, server of ``viewer`` and ``package`` (module docstring); port 0 picks a
+    free one. A missing viewer, node modules or package, or a port in use, raise :class:`AvhError`."""
+    check_viewer(viewer)
+    package = Path(package).resolve()
+    if not (package / "avatar.json").is_file():
+        raise AvhError(f"{package}: no avatar.json (write a package with avh export-avatar)")
+    try:
+        server = ThreadingHTTPServer((host, port), _handler(viewer, package))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise AvhError(f"port {port} is in use: pick another with --port (0: any free one)") from None
+        raise
+    server.daemon_threads = True
+    return server
+
+
+def viewer_url(server: ThreadingHTTPServer) -> str:
+    """The URL of the viewer showing the package that ``server`` serves."""
+    host, port = server.server_address[:2]
+    return f"http://{host}:{port}/index.html?avatar={PACKAGE_ROUTE.strip('/')}/"
+
+
+@contextlib.contextmanager
+def serving(server: ThreadingHTTPServer) -> Iterator[str]:
+    """Run ``server`` in a background thread; yields the viewer's URL, and shuts the server down after."""
+    thread = threading.Thread(target=server.serve_forever, name="avh-viewer", daemon=True)
+    thread.start()
+    try:
+        yield viewer_url(server)
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join()
