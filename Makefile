@@ -4,10 +4,14 @@ PY := $(VENV)/bin/python
 OUT ?= out/demo
 
 .PHONY: setup demo test lint clean
-setup: $(VENV)/.installed
+setup: $(VENV)/.installed viewer/node_modules/.package-lock.json
 
 $(VENV)/.installed: pyproject.toml scripts/setup.sh
 	VENV=$(VENV) ./scripts/setup.sh
+
+# the browser viewer's node modules (and Chromium for its tests), again when the lock file changes
+viewer/node_modules/.package-lock.json: viewer/package-lock.json
+	./scripts/setup.sh --viewer
 
 demo: setup
 	$(VENV)/bin/avh demo --out $(OUT)
@@ -17,4 +21,4 @@ test: setup
 	$(PY) -m pytest -q
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf $(VENV) out viewer/node_modules

@@ -1,16 +1,40 @@
 #!/usr/bin/env bash
 # Create .venv and install avh with everything it needs, including the system library that Open3D
-# loads (libusb-1.0). TORCH_SPEC picks the torch build: the default is the CPU build that lies on
-# this kind of machine; on a GPU machine use e.g. TORCH_SPEC="torch" for the regular CUDA build.
+# loads (libusb-1.0), and the browser viewer's parts: Chromium for its headless tests and its node
+# modules (viewer/package-lock.json), when npm is there. TORCH_SPEC picks the torch build: the default
+# is the CPU build that lies on this kind of machine; on a GPU machine use e.g. TORCH_SPEC="torch" for the
+# regular CUDA build. `setup.sh --viewer` does only the viewer's part.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 TORCH_SPEC=${TORCH_SPEC:-torch==2.13.0}
+CHROMIUM=${AVH_CHROMIUM:-/usr/bin/chromium}
+SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+
+setup_viewer() {
+  if [ ! -x "$CHROMIUM" ]; then
+    echo "installing chromium (the viewer's tests run it headless)"
+    $SUDO apt-get update -qq && $SUDO apt-get install -y -qq chromium >/dev/null
+  fi
+  if command -v npm >/dev/null 2>&1; then
+    if [ ! -f viewer/node_modules/.package-lock.json ] \
+        || [ viewer/package-lock.json -nt viewer/node_modules/.package-lock.json ]; then
+      echo "installing the viewer's node modules (npm ci --prefix viewer)"
+      npm ci --prefix viewer --no-audit --no-fund --loglevel=error
+    fi
+  else
+    echo "npm not found: avh view and the viewer's tests need Node.js >= 20 with npm (the tests will skip)"
+  fi
+}
+
+if [ "${1:-}" = "--viewer" ]; then
+  setup_viewer
+  exit 0
+fi
 
 if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   echo "installing libusb-1.0 (needed by open3d)"
-  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
   $SUDO apt-get update -qq && $SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null
 fi
 
@@ -18,4 +42,5 @@ fi
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip show torch >/dev/null 2>&1 || "$VENV/bin/python" -m pip install -q "$TORCH_SPEC"
 "$VENV/bin/python" -m pip install -q -e ".[dev]"
+setup_viewer
 touch "$VENV/.installed"
