@@ -40,8 +40,10 @@ MIME_TYPES = {
 REQUIRED_MODULES = ("three", "onnxruntime-web")
 
 
-def check_viewer(viewer: Path = VIEWER_DIR) -> None:
-    """Raise :class:`AvhError` (one line) unless ``viewer`` and its installed node modules are there."""
+def check_viewer(viewer: Path | None = None) -> None:
+    """Raise :class:`AvhError` (one line) unless ``viewer`` (default: ``VIEWER_DIR``) and its installed node
+    modules are there."""
+    viewer = viewer or VIEWER_DIR
     if not (viewer / "index.html").is_file():
         raise AvhError(f"{viewer}: the viewer is not there (avh view needs a source checkout of avh)")
     missing = [m for m in REQUIRED_MODULES if not (viewer / "node_modules" / m / "package.json").is_file()]
@@ -78,10 +80,12 @@ def _handler(viewer: Path, package: Path) -> type[SimpleHTTPRequestHandler]:
 
 
 def make_server(
-    package: str | os.PathLike, port: int = 0, host: str = "127.0.0.1", viewer: Path = VIEWER_DIR
+    package: str | os.PathLike, port: int = 0, host: str = "127.0.0.1", viewer: Path | None = None
 ) -> ThreadingHTTPServer:
-    """A bound, not yet serving, server of ``viewer`` and ``package`` (module docstring); port 0 picks a
-    free one. A missing viewer, node modules or package, or a port in use, raise :class:`AvhError`."""
+    """A bound, not yet serving, server of ``viewer`` (default: ``VIEWER_DIR``) and ``package`` (module
+    docstring); port 0 picks a free one. A missing viewer, node modules or package, or a port in use, raise
+    :class:`AvhError`."""
+    viewer = viewer or VIEWER_DIR
     check_viewer(viewer)
     package = Path(package).resolve()
     if not (package / "avatar.json").is_file():

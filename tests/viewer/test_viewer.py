@@ -136,20 +136,27 @@ def test_the_server_serves_the_viewer_and_the_package(package, node):
 
 
 def test_view_names_what_is_missing(package, tmp_path, monkeypatch):
-    (tmp_path / "viewer").mkdir()
-    (tmp_path / "viewer" / "index.html").write_text("")
-    with pytest.raises(AvhError, match=r"lacks three, onnxruntime-web: run `npm ci --prefix viewer`"):
-        make_server(package, viewer=tmp_path / "viewer")
-    with pytest.raises(AvhError, match="no avatar.json"):
-        make_server(tmp_path, viewer=VIEWER_DIR)
-
     import avh.viewer
     from avh.cli import app
 
-    monkeypatch.setattr(avh.viewer, "VIEWER_DIR", tmp_path / "viewer")
-    monkeypatch.setattr(avh.viewer.make_server, "__defaults__", (0, "127.0.0.1", tmp_path / "viewer"))
+    viewer = tmp_path / "viewer"
+    (viewer / "node_modules" / "three").mkdir(parents=True)
+    (viewer / "index.html").write_text("")
+    with pytest.raises(AvhError, match=r"lacks three, onnxruntime-web: run `npm ci --prefix viewer`"):
+        make_server(package, viewer=viewer)
+    monkeypatch.setattr(avh.viewer, "VIEWER_DIR", viewer)
     with pytest.raises(AvhError, match="npm ci --prefix viewer"):
         CliRunner().invoke(app, ["view", str(package), "--no-browser"], catch_exceptions=False)
+    for module in ("three", "onnxruntime-web"):
+        (viewer / "node_modules" / module).mkdir(exist_ok=True)
+        (viewer / "node_modules" / module / "package.json").write_text("{}")
+    with pytest.raises(AvhError, match="no avatar.json"):
+        make_server(tmp_path)
+    with (
+        make_server(package) as server,
+        pytest.raises(AvhError, match=f"port {server.server_address[1]} is in use"),
+    ):
+        make_server(package, server.server_address[1])
 
 
 def test_view_prints_the_url_and_serves_until_interrupted(package, node, monkeypatch):

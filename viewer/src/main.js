@@ -1,4 +1,5 @@
-// The viewer page: ?avatar=URL of a package folder (default avatar/), &ep=wasm|webgpu, &threads=N.
+// The viewer page: ?avatar=URL of a package folder (default avatar/), &ep=wasm|webgpu, &threads=N,
+// &proxy=0 (run the network on the page's thread instead of a worker), &play=0 (start paused).
 // window.avh is the test hook: setPose, showFrame, benchmark, measureFps (see the bottom).
 import { clipFrame, clipFrameAt, summary } from './avatar.js';
 import { loadNetwork } from './network.js';
@@ -22,7 +23,11 @@ async function main() {
   const stage = makeStage($('view'));
   const [avatar, net] = await Promise.all([
     loadAvatar(spec, packageUrl),
-    loadNetwork(spec, packageUrl, { ep: params.get('ep') ?? 'wasm', threads: Number(params.get('threads') ?? 2) }),
+    loadNetwork(spec, packageUrl, {
+      ep: params.get('ep') ?? 'wasm',
+      threads: Number(params.get('threads') ?? 2),
+      proxy: params.get('proxy') !== '0',
+    }),
   ]);
   stage.scene.add(avatar.scene);
 
@@ -121,6 +126,7 @@ async function main() {
   // The render loop: the clip advances with time, skipping frames while the network is busy.
   let frames = 0;
   let fps = 0;
+  let rendering = true; // off while benchmarking the network alone
   let fpsClock = performance.now();
   function tick(now) {
     requestAnimationFrame(tick);
@@ -128,6 +134,7 @@ async function main() {
       const k = clipFrameAt(clip, (now - playStart) / 1000);
       if (k !== shown) showFrame(k);
     }
+    if (!rendering) return;
     stage.render();
     frames++;
     if (now - fpsClock > 500) {
@@ -189,13 +196,19 @@ async function main() {
       stage.render();
       return { frame: shown, name: clip.names[shown] };
     },
-    /** Inference milliseconds of `n` runs on random poses (after `warmup` runs). */
+    /** Inference milliseconds of `n` runs on random poses (after `warmup` runs), rendering paused. */
     async benchmark(n = 10, warmup = 2) {
+      setPlaying(false);
+      rendering = false;
       const ms = [];
-      for (let i = 0; i < warmup + n; i++) {
-        const random = Float32Array.from({ length: net.nJoints * 3 }, () => Math.random() - 0.5);
-        const t = (await net.run(random)).ms;
-        if (i >= warmup) ms.push(t);
+      try {
+        for (let i = 0; i < warmup + n; i++) {
+          const random = Float32Array.from({ length: net.nJoints * 3 }, () => Math.random() - 0.5);
+          const t = (await net.run(random)).ms;
+          if (i >= warmup) ms.push(t);
+        }
+      } finally {
+        rendering = true;
       }
       return ms;
     },

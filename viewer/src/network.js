@@ -4,12 +4,14 @@ import { poseInput } from './avatar.js';
 
 /**
  * Load the package's network. spec: avatar.json; baseUrl: the package folder's URL;
- * ep: 'wasm' or 'webgpu'; threads: wasm threads (needs crossOriginIsolated for more than one).
+ * ep: 'wasm' or 'webgpu'; threads: wasm threads (needs crossOriginIsolated for more than one); proxy:
+ * run the wasm backend in a worker, off the page's thread.
  */
-export async function loadNetwork(spec, baseUrl, { ep = 'wasm', threads = 2 } = {}) {
+export async function loadNetwork(spec, baseUrl, { ep = 'wasm', threads = 2, proxy = true } = {}) {
   const ort = ep === 'webgpu' ? await import('onnxruntime-web/webgpu') : await import('onnxruntime-web');
   ort.env.wasm.numThreads = globalThis.crossOriginIsolated ? threads : 1;
   ort.env.wasm.wasmPaths = new URL('../node_modules/onnxruntime-web/dist/', import.meta.url).href;
+  ort.env.wasm.proxy = proxy && ep === 'wasm'; // in a worker: the render loop goes on during a run
   const response = await fetch(new URL(spec.onnx.file, baseUrl));
   if (!response.ok) throw new Error(`${spec.onnx.file}: HTTP ${response.status}`);
   const session = await ort.InferenceSession.create(new Uint8Array(await response.arrayBuffer()), {
