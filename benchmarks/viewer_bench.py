@@ -2,6 +2,7 @@
 against Python onnxruntime (2 threads) on the same machine, and the viewer's frame rate.
 
     PYTHONPATH=src python benchmarks/viewer_bench.py [--configs cpu,paper] [--runs 10] [--seconds 5]
+        [--query "&threads=1&proxy=0"]
 
 Per config (``cpu``: the demo's network, 128², fc 16, latent 128; ``paper``: 1024², fc 32, latent 1024)
 a package of random weights (speed does not depend on them) with a 50-frame clip is written to a
@@ -70,6 +71,7 @@ def main() -> None:
     parser.add_argument("--configs", default="cpu,paper", help="presets whose network size to measure")
     parser.add_argument("--runs", type=int, default=10, help="network runs per measurement")
     parser.add_argument("--seconds", type=float, default=5.0, help="seconds per frame-rate measurement")
+    parser.add_argument("--query", default="", help="viewer URL parameters to add, e.g. '&threads=1'")
     args = parser.parse_args()
     body = AnnyBody()
     print(f"load average {os.getloadavg()[0]:.1f} before")
@@ -83,7 +85,7 @@ def main() -> None:
             runs = args.runs if preset != "paper" else min(args.runs, 3)
             python = python_ms(pkg / "avatar.onnx", runs)
             with serving(make_server(pkg)) as url:
-                command = ["node", "test/bench.mjs", url, str(runs), str(args.seconds)]
+                command = ["node", "test/bench.mjs", url + args.query, str(runs), str(args.seconds)]
                 out = subprocess.run(command, cwd=VIEWER_DIR, capture_output=True, text=True, check=True)
             browser = json.loads(out.stdout.strip().splitlines()[-1])
             ms, playing = browser["inferenceMs"], browser["playing"]
