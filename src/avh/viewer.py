@@ -19,7 +19,7 @@ import threading
 from collections.abc import Iterator
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from urllib.parse import unquote, urlsplit
+from urllib.parse import urlsplit
 
 from avh.errors import AvhError
 
@@ -60,7 +60,7 @@ def _handler(viewer: Path, package: Path) -> type[SimpleHTTPRequestHandler]:
             super().__init__(*args, directory=str(viewer), **kwargs)
 
         def translate_path(self, path: str) -> str:
-            route = unquote(urlsplit(path).path)
+            route = urlsplit(path).path  # the base class unquotes it and drops '..'
             if route.startswith(PACKAGE_ROUTE):
                 self.directory = str(package)
                 path = "/" + route[len(PACKAGE_ROUTE) :]

@@ -131,8 +131,9 @@ def test_the_server_serves_the_viewer_and_the_package(package, node):
             ("/node_modules/onnxruntime-web/dist/ort-wasm-simd-threaded.wasm", "application/wasm"),
         ]:
             assert _get(root + path)[0]["Content-Type"] == mime, path  # fmt: skip
-        with pytest.raises(urllib.error.HTTPError, match="404"):
-            _get(f"{root}/avatar/missing.json")
+        for missing in ("/avatar/missing.json", "/avatar/%2e%2e/%2e%2e/%2e%2e/etc/passwd"):  # nothing outside
+            with pytest.raises(urllib.error.HTTPError, match="404"):
+                _get(root + missing)
 
 
 def test_view_names_what_is_missing(package, tmp_path, monkeypatch):

@@ -1,7 +1,7 @@
 // The viewer page: ?avatar=URL of a package folder (default avatar/), &ep=wasm|webgpu, &threads=N,
 // &proxy=0 (run the network on the page's thread instead of a worker), &play=0 (start paused).
 // window.avh is the test hook: setPose, showFrame, benchmark, measureFps (see the bottom).
-import { clipFrame, clipFrameAt, summary } from './avatar.js';
+import { clipFrame, clipFrameAt, poseInput, summary } from './avatar.js';
 import { loadNetwork } from './network.js';
 import { loadAvatar, makeStage } from './scene.js';
 
@@ -43,10 +43,12 @@ async function main() {
   /** Run the network on the current pose and show it; concurrent requests coalesce into one more run. */
   function update() {
     if (running) {
-      pending ??= running.then(() => {
-        pending = null;
-        return update();
-      });
+      pending ??= running
+        .catch(() => {})
+        .then(() => {
+          pending = null;
+          return update();
+        });
       return pending;
     }
     running = (async () => {
@@ -165,7 +167,7 @@ async function main() {
      */
     async setPose(newPose, newPlacement = {}, { maps = true, vertices = true } = {}) {
       setPlaying(false);
-      pose.set(Array.isArray(newPose) ? newPose.flat() : newPose);
+      pose.set(poseInput(newPose, net.nJoints));
       placement = newPlacement;
       shown = -1;
       showSliders();
