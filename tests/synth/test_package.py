@@ -189,3 +189,4 @@ def test_a_clip_from_fits_or_an_smpl_motion_goes_into_motion_json(tmp_path, anny
     assert not (tmp_path / "p" / "motion.json").exists()
     with pytest.raises(AvhError, match="frame rate must be positive"):
         export_avatar(anny_run, tmp_path / "q", motion=fits, fps=0)
+    assert not (tmp_path / "q").exists()  # the clip is read first

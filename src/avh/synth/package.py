@@ -331,8 +331,8 @@ def read_clip(
     first = read_json(fit_files[0]) if fit_files else None
     if isinstance(first, dict) and "pose" in first:
         fits = read_poses(path, len(run.body.pose_joints))
-        capture = path.parent / CAPTURE_FILE
-        rate = read_json(capture).get("fps", CLIP_FPS) if capture.is_file() else CLIP_FPS
+        capture = read_json(path.parent / CAPTURE_FILE) if (path.parent / CAPTURE_FILE).is_file() else {}
+        rate = capture.get("fps", CLIP_FPS) if isinstance(capture, dict) else CLIP_FPS
     else:
         motion = read_motion(path)
         fits, rate = motion_fits(motion, run.body), motion.fps
@@ -383,6 +383,7 @@ def export_avatar(
     if not isinstance(run.body, AnnyBody):
         raise AvhError(f"{run.root}: export-avatar supports anny runs, this one's body is {run.body.name!r}")
     out = Path(out)
+    clip = motion_document(*read_clip(motion, run, fps)) if motion is not None else None
     skin = skinned_body(run.body, run.shape, influences)
     names = [run.body.bone_labels[b] for b in skin.bones]
     doc, binary = gltf_document(skin, names, zero_pose_texture(run))
@@ -390,11 +391,9 @@ def export_avatar(
         tmp.write_bytes(glb_bytes(doc, binary))
     export_onnx(run.model, out / "avatar.onnx")
     spec = avatar_spec(run, skin, pose_nodes(run.body, skin), names)
-    if motion is not None:
-        fits, rate = read_clip(motion, run, fps)
-        clip = motion_document(fits, rate)
+    if clip is not None:
         write_json(out / MOTION_SPEC["file"], clip)
-        spec["motion"] = {**MOTION_SPEC, "fps": rate, "frames": clip["frames"]}
+        spec["motion"] = {**MOTION_SPEC, "fps": clip["fps"], "frames": clip["frames"]}
     else:
         (out / MOTION_SPEC["file"]).unlink(missing_ok=True)  # a clip of an earlier export
     write_json(out / "avatar.json", spec)
