@@ -2,7 +2,6 @@
 does, against anny's own forward pass; the ONNX against the torch model; the CLI."""
 
 import json
-import struct
 
 import numpy as np
 import onnxruntime as ort
@@ -16,94 +15,21 @@ from avh.cli import app
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
 from avh.synth.avatar import sample_map
-from avh.synth.export import GLTF_AXES, split_seams
+from avh.synth.export import split_seams
 from avh.synth.package import export_avatar
 from avh.synth.synthesize import load_run
 
 from .conftest import SHAPE
-
-AXES = GLTF_AXES["z"].astype(np.float64)
-COMPONENTS = {5126: np.float32, 5123: np.uint16, 5125: np.uint32}
-WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
-
-
-def read_glb(path):
-    """(glTF JSON, accessor(index) → array) of a GLB file, from its bytes."""
-    data = path.read_bytes()
-    magic, version, total = struct.unpack_from("<III", data, 0)
-    assert (magic, version, total) == (0x46546C67, 2, len(data))
-    json_length, json_type = struct.unpack_from("<II", data, 12)
-    assert json_type == 0x4E4F534A
-    tree = json.loads(data[20 : 20 + json_length])
-    bin_length, bin_type = struct.unpack_from("<II", data, 20 + json_length)
-    assert bin_type == 0x004E4942
-    binary = data[28 + json_length : 28 + json_length + bin_length]
-
-    def accessor(index):
-        acc = tree["accessors"][index]
-        view = tree["bufferViews"][acc["bufferView"]]
-        width = WIDTHS[acc["type"]]
-        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-        array = np.frombuffer(binary, COMPONENTS[acc["componentType"]], acc["count"] * width, start)
-        return array.reshape(acc["count"], width)
-
-    return tree, accessor
-
-
-def quaternion(rotvec):
-    """glTF [x, y, z, w] of an axis-angle in anny's axes, as avatar.json's 'rotation' says."""
-    angle = np.linalg.norm(rotvec)
-    if angle == 0:
-        return np.array([0.0, 0.0, 0.0, 1.0])
-    n = rotvec / angle
-    s = np.sin(angle / 2)
-    return np.array([s * n[0], s * n[2], -s * n[1], np.cos(angle / 2)])
-
-
-def quat_matrix(q):
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])  # fmt: skip
-
-
-def node_worlds(tree, rotations):
-    """(nodes, 4, 4) world matrices of the glTF nodes, with ``rotations`` {node: [x, y, z, w]}."""
-    nodes = tree["nodes"]
-    parent = {c: i for i, n in enumerate(nodes) for c in n.get("children", [])}
-    worlds = {}
-
-    def world(i):
-        if i not in worlds:
-            local = np.eye(4)
-            local[:3, :3] = quat_matrix(rotations.get(i, nodes[i].get("rotation", [0, 0, 0, 1])))
-            local[:3, 3] = nodes[i].get("translation", [0, 0, 0])
-            worlds[i] = world(parent[i]) @ local if i in parent else local
-        return worlds[i]
-
-    return np.stack([world(i) for i in range(len(nodes))])
-
-
-def gltf_skin(tree, accessor, rotations):
-    """(N, 3) the mesh's vertices skinned as glTF does: Σ w · (world · inverse bind) · v."""
-    primitive = tree["meshes"][0]["primitives"][0]
-    attributes = primitive["attributes"]
-    skin = tree["skins"][0]
-    matrices = node_worlds(tree, rotations)[skin["joints"]] @ inverse_binds(tree, accessor)
-    positions = accessor(attributes["POSITION"]).astype(np.float64)
-    homogeneous = np.concatenate([positions, np.ones((len(positions), 1))], axis=1)
-    out = np.zeros_like(positions)
-    slot = 0
-    while f"JOINTS_{slot}" in attributes:
-        joints, weights = accessor(attributes[f"JOINTS_{slot}"]), accessor(attributes[f"WEIGHTS_{slot}"])
-        for k in range(4):
-            out += weights[:, k, None] * np.einsum("nij,nj->ni", matrices[joints[:, k]], homogeneous)[:, :3]
-        slot += 1
-    return out
-
-
-def inverse_binds(tree, accessor):
-    return accessor(tree["skins"][0]["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+from .gltf_reference import (
+    AXES,
+    gltf_skin,
+    inverse_binds,
+    node_worlds,
+    quat_matrix,
+    quaternion,
+    read_glb,
+    sample_gltf,
+)
 
 
 @pytest.fixture(scope="module", params=[4, 8])
@@ -204,22 +130,6 @@ def test_cli_writes_the_package_and_names_a_bad_run(tmp_path, anny_run):
         export_avatar(anny_run, tmp_path / "r", influences=5)
 
 
-def sample_gltf(image, uv):
-    """(N, C) bilinear, clamped samples of an (R, R, C) image at glTF UVs (texel (i, j) at ((j + ½)/R,
-    (i + ½)/R)), as an engine's texture lookup."""
-    r = image.shape[0]
-    x, y = uv[:, 0] * r - 0.5, uv[:, 1] * r - 0.5
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-
-    def at(i, j):
-        return image[np.clip(i, 0, r - 1), np.clip(j, 0, r - 1)]
-
-    top = at(y0, x0) * (1 - fx) + at(y0, x0 + 1) * fx
-    bottom = at(y0 + 1, x0) * (1 - fx) + at(y0 + 1, x0 + 1) * fx
-    return top * (1 - fy) + bottom * fy
-
-
 def test_frame_recipe_places_the_displaced_avatar(package, anny_body, skin_vertex):
     """avatar.json's recipe in glTF terms (skin, displacement at TEXCOORD_0 in the avatar node's space,
     the global transform on the avatar node) against avh's: s · R · (body + displacement at UV) + t."""
@@ -241,3 +151,42 @@ def test_frame_recipe_places_the_displaced_avatar(package, anny_body, skin_verte
     expected = scale * (body + sample_map(displacement, avh_uv)) @ global_rotation.T
     np.testing.assert_allclose(world, (expected + translation) @ AXES.T, atol=5e-3)
     assert np.abs(world - (expected + translation) @ AXES.T).mean() < 1e-4
+
+
+def test_a_clip_from_fits_or_an_smpl_motion_goes_into_motion_json(tmp_path, anny_run, anny_body):
+    from avh.body.motion import Motion, write_easymocap
+    from avh.capture.layout import FrameFit, write_fit
+    from avh.synth.stage import read_motion_fits
+
+    fits = tmp_path / "capture" / "fits"
+    rng = np.random.default_rng(5)
+    for f in range(3):
+        write_fit(fits / f"{f:06d}.json", FrameFit(rng.uniform(-0.3, 0.3, (23, 3)), rng.uniform(-1, 1, 3),
+                                                   rng.uniform(-1, 1, 3), 1.0 + f / 10))  # fmt: skip
+    (tmp_path / "capture" / "capture.json").write_text(json.dumps({"fps": 30}))
+    args = ["export-avatar", str(anny_run), "--out", str(tmp_path / "p"), "--motion", str(fits)]
+    result = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert result.exit_code == 0 and "motion.json (3 frames)" in result.output, result.output
+    spec = json.loads((tmp_path / "p" / "avatar.json").read_text())
+    clip = json.loads((tmp_path / "p" / spec["motion"]["file"]).read_text())
+    assert (spec["motion"]["fps"], spec["motion"]["frames"]) == (30, 3)
+    assert (clip["format"], clip["fps"], clip["names"][-1]) == ("avh-motion 1", 30, "000002")
+    written = json.loads((fits / "000002.json").read_text())
+    np.testing.assert_allclose(clip["pose"][2], written["pose"], atol=1e-6)
+    np.testing.assert_allclose(clip["global_rotation"][2], written["global_rotation"], atol=1e-6)
+    np.testing.assert_allclose(clip["translation"][2], written["translation"], atol=1e-6)
+    assert clip["scale"] == [1.0, 1.1, 1.2]
+
+    poses = np.zeros((4, 23, 3))
+    poses[:, 17, 2] = np.linspace(0.0, 1.2, 4)
+    write_easymocap(tmp_path / "mocap", Motion(poses, np.zeros((4, 3)), np.zeros((4, 3)), None, 30, "origin"))
+    spec = export_avatar(anny_run, tmp_path / "p", motion=tmp_path / "mocap", fps=50)  # EasyMocap has none
+    clip = json.loads((tmp_path / "p" / "motion.json").read_text())
+    expected = read_motion_fits(tmp_path / "mocap", anny_body)
+    assert (spec["motion"]["fps"], clip["frames"]) == (50, 4)
+    np.testing.assert_allclose(clip["pose"][3], expected["000003"].pose, atol=1e-6)  # retargeted onto anny
+    export_avatar(anny_run, tmp_path / "p")  # no clip now: no stale motion.json
+    assert not (tmp_path / "p" / "motion.json").exists()
+    with pytest.raises(AvhError, match="frame rate must be positive"):
+        export_avatar(anny_run, tmp_path / "q", motion=fits, fps=0)
+    assert not (tmp_path / "q").exists()  # the clip is read first
