@@ -9,7 +9,7 @@ setup: $(VENV)/.installed viewer/node_modules/.package-lock.json
 $(VENV)/.installed: pyproject.toml scripts/setup.sh
 	VENV=$(VENV) ./scripts/setup.sh
 
-# the browser viewer's node modules (and Chromium for its tests), again when the lock file changes
+# the browser viewer's node modules, again when the lock file changes
 viewer/node_modules/.package-lock.json: viewer/package-lock.json
 	./scripts/setup.sh --viewer
 
@@ -17,6 +17,7 @@ demo: setup
 	$(VENV)/bin/avh demo --out $(OUT)
 
 test: setup
+	./scripts/setup.sh --chromium
 	$(PY) -m ruff check src tests
 	$(PY) -m pytest -q
 

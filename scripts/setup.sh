@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Create .venv and install avh with everything it needs, including the system library that Open3D
-# loads (libusb-1.0), and the browser viewer's parts: Chromium for its headless tests and its node
-# modules (viewer/package-lock.json), when npm is there. TORCH_SPEC picks the torch build: the default
-# is the CPU build that lies on this kind of machine; on a GPU machine use e.g. TORCH_SPEC="torch" for the
-# regular CUDA build. `setup.sh --viewer` does only the viewer's part.
+# loads (libusb-1.0), and the browser viewer's node modules (viewer/package-lock.json) when npm is there.
+# TORCH_SPEC picks the torch build: the default is the CPU build that lies on this kind of machine; on a
+# GPU machine use e.g. TORCH_SPEC="torch" for the regular CUDA build. `setup.sh --viewer` does only the
+# viewer's part; `setup.sh --chromium` installs Chromium, which only the viewer's tests need.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -13,10 +13,6 @@ CHROMIUM=${AVH_CHROMIUM:-/usr/bin/chromium}
 SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 
 setup_viewer() {
-  if [ ! -x "$CHROMIUM" ]; then
-    echo "installing chromium (the viewer's tests run it headless)"
-    $SUDO apt-get update -qq && $SUDO apt-get install -y -qq chromium >/dev/null
-  fi
   if command -v npm >/dev/null 2>&1; then
     if [ ! -f viewer/node_modules/.package-lock.json ] \
         || [ viewer/package-lock.json -nt viewer/node_modules/.package-lock.json ]; then
@@ -30,6 +26,13 @@ setup_viewer() {
 
 if [ "${1:-}" = "--viewer" ]; then
   setup_viewer
+  exit 0
+fi
+if [ "${1:-}" = "--chromium" ]; then
+  if [ ! -x "$CHROMIUM" ]; then
+    echo "installing chromium (the viewer's tests run it headless)"
+    $SUDO apt-get update -qq && $SUDO apt-get install -y -qq chromium >/dev/null
+  fi
   exit 0
 fi
 
