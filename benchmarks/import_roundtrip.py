@@ -1,0 +1,115 @@
+"""The real-data path, measured against the truth: an SMPL motion drives the synthetic performer, its scans
+are turned back into the motion's Y-up world and imported with the SMPL fits (`avh capture import`), then
+`avh fit` estimates the one shape and refines the poses. The performer's ground truth scores each step.
+
+    .venv/bin/python benchmarks/import_roundtrip.py [--frames 40] [--out /tmp/avh_import]
+
+Prints JSON: the imported fits' joint-angle error against the truth (retargeting is shared, so ~0) and
+vertex error (anny's default shape, not the performer's), and the vertex error after `avh fit`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from avh.body.anny import AnnyBody
+from avh.body.retarget import Y_UP_TO_Z_UP
+from avh.body.smpl import SMPL_JOINT_NAMES
+from avh.capture.ingest import ImportConfig, import_capture
+from avh.capture.layout import frame_name, read_capture
+from avh.capture.scan_io import load_scan, obj_faces_text, obj_uv_text, write_obj
+from avh.capture.synthetic import SynthConfig, synthesize_capture
+from avh.fit.refine import FitConfig
+from avh.fit.stage import fit_capture, truth_means
+from avh.storage import read_json, write_png
+
+
+def smpl_motion(frames: int, fps: float = 25.0) -> dict[str, np.ndarray]:
+    """An AMASS-style SMPL motion: arms swinging down from the T-pose and bending, knees and hips bending,
+    the body turning and stepping sideways."""
+    t = np.arange(frames) / fps
+    poses = np.zeros((frames, 24, 3))
+    s = np.sin(2 * np.pi * 0.4 * t)
+
+    def joint(name: str) -> int:
+        return SMPL_JOINT_NAMES.index(name)
+
+    poses[:, joint("left_shoulder"), 2] = -0.9 + 0.5 * s
+    poses[:, joint("right_shoulder"), 2] = 0.9 + 0.4 * np.cos(2 * np.pi * 0.3 * t)
+    poses[:, joint("left_elbow"), 1] = -0.6 * (1 + s) / 2
+    poses[:, joint("right_elbow"), 1] = 0.5 * (1 - s) / 2
+    for side, phase in (("left", 0.0), ("right", np.pi)):
+        bend = 0.5 * (1 - np.cos(2 * np.pi * 0.5 * t + phase)) / 2
+        poses[:, joint(f"{side}_hip"), 0] = -bend
+        poses[:, joint(f"{side}_knee"), 0] = 1.6 * bend
+    poses[:, joint("spine1"), 1] = 0.2 * s
+    poses[:, 0, 1] = 0.3 * np.sin(2 * np.pi * 0.2 * t)  # root_orient: turning about the up axis
+    trans = np.stack([0.1 * t, 0.9 + 0.0 * t, 0.05 * s], axis=1)
+    return {"poses": poses.reshape(frames, 72), "trans": trans, "betas": np.zeros(10), "mocap_framerate": fps}
+
+
+def user_scans(capture: Path, out: Path) -> None:
+    """The capture's scans turned from anny's Z-up world back into the motion's Y-up world, named as a
+    studio might name them."""
+    cap = read_capture(capture)
+    out.mkdir(parents=True, exist_ok=True)
+    for f in cap.frames:
+        mesh = load_scan(cap.scans[f])
+        write_png(out / f"take_{f:05d}.png", mesh.texture, compression=1)
+        write_obj(out / f"take_{f:05d}.obj", mesh.vertices @ Y_UP_TO_Z_UP, obj_uv_text(mesh.uv),
+                  obj_faces_text(mesh.faces, mesh.uv_faces), f"take_{f:05d}.png")  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--out", type=Path, default=Path("/tmp/avh_import"))
+    args = parser.parse_args()
+    out: Path = args.out
+    shutil.rmtree(out, ignore_errors=True)
+    body = AnnyBody()
+    out.mkdir(parents=True)
+    np.savez(out / "motion.npz", **smpl_motion(args.frames))
+    clock = time.perf_counter()
+    synthesize_capture(SynthConfig(out=out / "synth", frames=args.frames, motion=out / "motion.npz",
+                                   gt_res=128, atlas_res=1024, triangles=30_000, contact_sheet=False,
+                                   parallel=False), body=body)  # fmt: skip
+    synth_seconds = time.perf_counter() - clock
+    user_scans(out / "synth", out / "user_scans")
+    clock = time.perf_counter()
+    config = ImportConfig(out / "user_scans", out / "motion.npz", out / "imported", workers=2)
+    summary = import_capture(config, body=body)
+    import_seconds = time.perf_counter() - clock
+    # the performer's truth lives in the same world (Cᵀ then C): let the fit stage score against it
+    shutil.copytree(out / "synth" / "ground_truth", out / "imported" / "ground_truth")
+    clock = time.perf_counter()
+    fit = fit_capture(out / "imported", out / "fits", FitConfig(), workers=2)
+    fit_seconds = time.perf_counter() - clock
+    reference = fit_capture(out / "synth", out / "synth_fits", FitConfig(), workers=2)
+    truth = truth_means(fit["per_frame"].values())
+    reference_truth = truth_means(reference["per_frame"].values())
+    imported = read_capture(out / "imported")
+    synth = read_capture(out / "synth")
+    truth_dir = out / "synth" / "ground_truth" / "fits"
+    true_poses = {f: np.asarray(read_json(truth_dir / f"{frame_name(f)}.json")["pose"]) for f in synth.frames}
+    pose_error = max(np.abs(imported.fits[f].pose - true_poses[f]).max() for f in imported.frames)
+    print(json.dumps({
+        "frames": len(summary["frames"]),
+        "import_seconds": round(import_seconds, 1), "synth_seconds": round(synth_seconds, 1),
+        "fit_seconds": round(fit_seconds, 1),
+        "imported_pose_max_abs_error_rad": float(pose_error),
+        "imported": {k: round(v, 2) for k, v in truth.items() if k.endswith("before")},
+        "after_fit": {k: round(v, 2) for k, v in truth.items() if k.endswith("after")},
+        "shape_step": fit["shape"].get("truth"),
+        "reference_synthetic_fits": {k: round(v, 2) for k, v in reference_truth.items()},
+    }, indent=1))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
