@@ -36,7 +36,7 @@ from avh.capture.layout import CAPTURE_FILE, FrameFit, find_scan, frame_name, wr
 from avh.capture.scan_io import SCAN_SUFFIXES, load_scan, obj_faces_text, obj_uv_text, write_obj
 from avh.errors import AvhError
 from avh.parallel import map_frames
-from avh.storage import write_json, write_png
+from avh.storage import atomic_path, write_json, write_png
 
 UP_AXES = ("y", "z")
 LAST_NUMBER = re.compile(r"(\d+)\D*$")
@@ -169,8 +169,8 @@ def import_capture(
     if Path(config.fits).is_dir():  # keep EasyMocap's own files beside the converted fits
         for f, path in zip(numbers, sorted(Path(config.fits).glob("*.json")), strict=True):
             if f in scans:
-                (out / "fits" / "easymocap").mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(path, out / "fits" / "easymocap" / f"{frame_name(f)}.json")
+                with atomic_path(out / "fits" / "easymocap" / f"{frame_name(f)}.json") as tmp:
+                    shutil.copyfile(path, tmp)
     todo = [(scans[f], out / "scans" / frame_name(f), rotation) for f in frames
             if not (out / "scans" / frame_name(f) / "scan.obj").is_file()]  # fmt: skip
     triangles = {task[1].name: n for task, n in map_frames(convert_scan, todo, config.workers)}
