@@ -231,22 +231,29 @@ def animate_cmd(
     ] = None,
     format: Annotated[str, typer.Option(help="'glb' (glTF, Y up) or 'obj' (+ .mtl, .png)")] = "glb",
     preview: Annotated[bool, typer.Option(help="render a PNG of each avatar")] = False,
+    video: Annotated[str | None, typer.Option(help="'mp4' or 'webm': all poses in a video")] = None,
+    fps: Annotated[float | None, typer.Option(help="video rate (default: motion's / every, or 25)")] = None,
     device: Annotated[str, typer.Option(help="'auto', 'cpu' or 'cuda'")] = "auto",
 ) -> None:
     """Synthesize the maps of new poses (fits, or an SMPL motion retargeted to the run's body) and write
     each as a textured, displaced mesh."""
+    from avh.body.motion import read_motion
     from avh.model.distributed import resolve_device
-    from avh.synth.stage import AnimateConfig, animate, read_motion_fits, read_poses
+    from avh.synth.stage import AnimateConfig, animate, motion_fits, read_poses
     from avh.synth.synthesize import load_run
 
     if (poses is None) == (motion is None):
         raise AvhError("give either --poses or --motion")
     loaded = load_run(run, resolve_device(device))
+    rate = 25.0
     if poses is not None:
         fits = read_poses(poses, len(loaded.body.pose_joints))
     else:
-        fits = read_motion_fits(motion, loaded.body, every, max_frames)  # type: ignore[arg-type]
-    summary = animate(loaded, fits, out, AnimateConfig(subdivide=subdivide, format=format, preview=preview))
+        clip = read_motion(motion)  # type: ignore[arg-type]
+        fits, rate = motion_fits(clip, loaded.body, every, max_frames), clip.fps / every
+    config = AnimateConfig(subdivide=subdivide, format=format, preview=preview, video=video,
+                           video_fps=fps if fps is not None else rate)  # fmt: skip
+    summary = animate(loaded, fits, out, config)
     typer.echo(f"{out}: {len(fits)} avatars ({summary['vertices']} vertices, {summary['subdivision_levels']} "
                f"subdivisions, {summary['resolution']}² maps) in {summary['seconds']:.1f} s")  # fmt: skip
 

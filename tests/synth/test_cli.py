@@ -44,6 +44,42 @@ def test_animate_writes_a_mesh_maps_and_a_preview_per_pose(tmp_path, anny_run, t
     assert json.loads((tmp_path / "obj" / "animate.json").read_text())["subdivision_levels"] == 1
 
 
+@pytest.mark.parametrize("container", ["mp4", "webm"])
+def test_animate_renders_every_pose_into_a_video_with_one_camera(tmp_path, anny_run, tiny_capture, container):
+    import cv2
+
+    capture, _ = tiny_capture
+    out = tmp_path / container
+    _avh("animate", anny_run, "--poses", capture / "fits", "--out", out, "--video", container, "--fps", 10)
+    summary = json.loads((out / "animate.json").read_text())
+    assert summary["video"] == str(out / f"animation.{container}")
+    video = cv2.VideoCapture(summary["video"])
+    frames = []
+    while (frame := video.read())[0]:
+        frames.append(frame[1].astype(np.int16))
+    assert video.get(cv2.CAP_PROP_FPS) == 10
+    assert len(frames) == 6 and frames[0].shape == (384, 230, 3)
+    for frame in frames:
+        body = (frame < 200).any(axis=2)  # white background
+        assert 0.05 < body.mean() < 0.6
+        rows, cols = np.nonzero(body)
+        assert rows.min() > 2 and rows.max() < 381 and cols.min() > 2 and cols.max() < 227  # all in frame
+    assert np.abs(frames[0] - frames[3]).max() > 50  # the pose changes, the camera does not follow it
+
+
+def test_video_writer_refuses_what_it_cannot_write(tmp_path):
+    from avh.render.video import video_writer
+
+    with pytest.raises(AvhError, match=r"a\.avi: a video must be \.mp4 or \.webm"):
+        with video_writer(tmp_path / "a.avi", 25, 64, 96):
+            pass
+    with pytest.raises(AvhError, match=r"frame of shape \(96, 64\), the video is \(96, 64, 3\)"):
+        with video_writer(tmp_path / "b.mp4", 25, 64, 96) as write:
+            write(np.zeros((96, 64, 3), np.uint8))
+            write(np.zeros((96, 64), np.uint8))
+    assert list(tmp_path.iterdir()) == []  # a failed video leaves no file
+
+
 @pytest.mark.parametrize(
     "case, message",
     [
@@ -52,6 +88,7 @@ def test_animate_writes_a_mesh_maps_and_a_preview_per_pose(tmp_path, anny_run, t
         ("empty", r"empty: no fit files \(NNNNNN\.json\) in the folder"),
         ("run", r"norun: run folder not found"),
         ("format", r"format must be one of glb, obj, got 'fbx'"),
+        ("video", r"video must be one of mp4, webm, got 'gif'"),
     ],
 )
 def test_bad_input_names_the_file(tmp_path, anny_run, case, message):
@@ -59,7 +96,7 @@ def test_bad_input_names_the_file(tmp_path, anny_run, case, message):
     poses = {"joints": _pose_file(tmp_path / "bad.json", joints=3), "missing": tmp_path / "nowhere.json",
              "empty": tmp_path / "empty"}.get(case, _pose_file(tmp_path / "ok.json"))  # fmt: skip
     run = tmp_path / "norun" if case == "run" else anny_run
-    extra = ["--format", "fbx"] if case == "format" else []
+    extra = {"format": ["--format", "fbx"], "video": ["--video", "gif"]}.get(case, [])
     with pytest.raises(AvhError, match=message):
         CliRunner().invoke(app, ["animate", str(run), "--poses", str(poses), "--out", str(tmp_path / "o"),
                                  *extra], catch_exceptions=False)  # fmt: skip
@@ -96,8 +133,10 @@ def test_an_smpl_motion_drives_the_avatar(tmp_path, anny_run, anny_body):
         read_motion_fits(tmp_path / "mocap", anny_body, every=0)
 
     out = tmp_path / "out"
-    printed = _avh("animate", anny_run, "--motion", tmp_path / "mocap", "--every", 2, "--out", out)
+    printed = _avh("animate", anny_run, "--motion", tmp_path / "mocap", "--every", 2, "--out", out,
+                   "--video", "mp4")  # fmt: skip
     assert "3 avatars" in printed
+    assert json.loads((out / "animate.json").read_text())["config"]["video_fps"] == 15.0  # 30 fps, every 2nd
     assert sorted(p.name for p in out.glob("*.glb")) == ["000000.glb", "000002.glb", "000004.glb"]
     with pytest.raises(AvhError, match="either --poses or --motion"):
         CliRunner().invoke(app, ["animate", str(anny_run), "--out", str(out)], catch_exceptions=False)

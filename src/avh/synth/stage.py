@@ -5,6 +5,7 @@ OUT/NAME.glb                     the avatar (--format obj: NAME.obj + NAME.mtl +
 OUT/maps/NAME/texture.png        the synthesized maps (as a bake's frame folder names them)
 OUT/maps/NAME/displacement.exr
 OUT/previews/NAME.png            a ray-cast front view (--preview)
+OUT/animation.mp4 (or .webm)     every pose in order, one camera for all (--video mp4|webm)
 OUT/animate.json                 run, map resolution, subdivision levels, per pose its files
 ```
 NAME is the pose file's name without ``.json`` (a frame's fit: its 6-digit frame index).
@@ -12,8 +13,10 @@ NAME is the pose file's name without ``.json`` (a frame's fit: its 6-digit frame
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -25,13 +28,16 @@ from avh.body.motion import Motion, read_motion
 from avh.body.smpl import SMPLBody
 from avh.capture.layout import FrameFit, frame_name, read_fit
 from avh.errors import AvhError
-from avh.render.raycast import framing_camera, render
+from avh.geometry.mesh import Mesh
+from avh.render.raycast import Camera, framing_camera, render
+from avh.render.video import video_writer
 from avh.storage import write_json, write_png
-from avh.synth.avatar import avatar_layout, build_avatar
+from avh.synth.avatar import avatar_layout, build_avatar, posed_root, to_world
 from avh.synth.export import write_glb, write_maps, write_obj_files
 from avh.synth.synthesize import Run, load_run, synthesize
 
 FORMATS = ("glb", "obj")
+VIDEO_FORMATS = ("mp4", "webm")
 
 
 @dataclass
@@ -49,6 +55,9 @@ class AnimateConfig:
     """Height of a preview in pixels (width 0.6 × height)."""
     batch_size: int = 8
     """Poses the network runs on at once."""
+    video: str | None = None
+    """Also render every pose, in order, into ``animation.mp4`` ('mp4') or ``animation.webm`` ('webm')."""
+    video_fps: float = 25.0
 
 
 def read_poses(path: str | os.PathLike, n_joints: int) -> dict[str, FrameFit]:
@@ -102,6 +111,33 @@ def motion_fits(
             for f in frames}  # fmt: skip
 
 
+def video_camera(run: Run, fits: Iterable[FrameFit], height: int) -> Camera:
+    """One camera that frames the body in every one of ``fits`` (the preview's view), for a video."""
+    step = max(1, run.body.n_vertices // 500)
+    points = [to_world(posed_root(run.body, run.shape, fit.pose)[::step], fit) for fit in fits]
+    return framing_camera(np.concatenate(points), run.body.up_axis, azimuth=20.0, width=int(0.6 * height),
+                          height=height, margin=1.12)  # fmt: skip
+
+
+def write_pose(
+    out: Path, name: str, mesh: Mesh, texture: np.ndarray, displacement: np.ndarray, cfg: AnimateConfig,
+    up_axis: str,
+) -> dict[str, str]:
+    """Write one pose's maps, mesh and preview into ``out``; returns their paths."""
+    record = {"maps": str(out / "maps" / name), "mesh": str(out / f"{name}.{cfg.format}")}
+    write_maps(out / "maps" / name, texture, displacement)
+    if cfg.format == "glb":
+        write_glb(record["mesh"], mesh, up_axis)
+    else:
+        write_obj_files(record["mesh"], mesh)
+    if cfg.preview:
+        height = cfg.preview_height
+        view = framing_camera(mesh.vertices, up_axis, azimuth=20.0, width=int(0.6 * height), height=height)
+        record["preview"] = str(out / "previews" / f"{name}.png")
+        write_png(record["preview"], render(mesh, view))
+    return record
+
+
 def animate(
     run: str | os.PathLike | Run,
     poses: dict[str, FrameFit],
@@ -116,6 +152,8 @@ def animate(
         raise AvhError(f"format must be one of {', '.join(FORMATS)}, got {cfg.format!r}")
     if not poses:
         raise AvhError("no poses to animate")
+    if cfg.video is not None and cfg.video not in VIDEO_FORMATS:
+        raise AvhError(f"video must be one of {', '.join(VIDEO_FORMATS)}, got {cfg.video!r}")
     run = run if isinstance(run, Run) else load_run(run, device)
     n_joints = len(run.body.pose_joints)
     for name, fit in poses.items():
@@ -126,25 +164,21 @@ def animate(
     layout = avatar_layout(run.body, run.resolution, cfg.subdivide)
     names = list(poses)
     records: dict[str, dict[str, str]] = {}
-    for first in range(0, len(names), cfg.batch_size):
-        batch = names[first : first + cfg.batch_size]
-        textures, displacements = synthesize(run.model, np.stack([poses[n].pose for n in batch]), len(batch))
-        for name, texture, displacement in zip(batch, textures, displacements, strict=True):
-            mesh = build_avatar(run.body, run.shape, poses[name], texture, displacement, layout)
-            record = {"maps": str(out / "maps" / name)}
-            write_maps(out / "maps" / name, texture, displacement)
-            record["mesh"] = str(out / f"{name}.{cfg.format}")
-            if cfg.format == "glb":
-                write_glb(record["mesh"], mesh, run.body.up_axis)
-            else:
-                write_obj_files(record["mesh"], mesh)
-            if cfg.preview:
-                height = cfg.preview_height
-                camera = framing_camera(mesh.vertices, run.body.up_axis, azimuth=20.0,
-                                        width=int(0.6 * height), height=height)  # fmt: skip
-                record["preview"] = str(out / "previews" / f"{name}.png")
-                write_png(record["preview"], render(mesh, camera))
-            records[name] = record
+    with contextlib.ExitStack() as stack:
+        video = None
+        if cfg.video is not None:
+            camera = video_camera(run, poses.values(), cfg.preview_height)
+            path = out / f"animation.{cfg.video}"
+            video = stack.enter_context(video_writer(path, cfg.video_fps, camera.width, camera.height))
+        for first in range(0, len(names), cfg.batch_size):
+            batch = names[first : first + cfg.batch_size]
+            pose_batch = np.stack([poses[n].pose for n in batch])
+            textures, displacements = synthesize(run.model, pose_batch, len(batch))
+            for name, texture, displacement in zip(batch, textures, displacements, strict=True):
+                mesh = build_avatar(run.body, run.shape, poses[name], texture, displacement, layout)
+                records[name] = write_pose(out, name, mesh, texture, displacement, cfg, run.body.up_axis)
+                if video is not None:
+                    video(render(mesh, camera))
     summary = {
         "run": str(run.root),
         "resolution": run.resolution,
@@ -155,5 +189,7 @@ def animate(
         "poses": records,
         "seconds": round(time.perf_counter() - start, 3),
     }
+    if cfg.video is not None:
+        summary["video"] = str(out / f"animation.{cfg.video}")
     write_json(out / "animate.json", summary)
     return summary
