@@ -1,1 +1,1 @@
-"""Offline rendering for previews, contact sheets and evaluation figures."""
+"""Offline rendering for previews, contact sheets, evaluation figures and videos."""
