@@ -81,3 +81,19 @@ def test_cli_writes_the_report(tiny_run, tmp_path):
     result = CliRunner().invoke(app, ["report", str(tiny_run), "--out", str(tmp_path / "r.html")])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "r.html").read_text().startswith("<!doctype html>")
+
+
+def test_the_capture_section_says_where_an_imported_capture_came_from(tiny_capture, tmp_path):
+    import shutil
+
+    from avh.report.page import capture_section
+    from avh.storage import write_json
+
+    capture = tmp_path / "capture"
+    shutil.copytree(tiny_capture[0], capture, ignore=shutil.ignore_patterns("ground_truth"))
+    assert "Imported" not in capture_section(capture) and "6 frames" in capture_section(capture)
+    write_json(capture / "import.json", {"scans": "/studio/take1", "fits": "/studio/smpl", "world_up": "z",
+                                         "scans_without_fit": [7], "fits_without_scan": []})  # fmt: skip
+    page = capture_section(capture)
+    expected = "from /studio/take1 and /studio/smpl, world up z; frames skipped for a missing scan or fit: "
+    assert expected + "[7]." in page

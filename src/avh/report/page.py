@@ -93,6 +93,12 @@ def capture_section(capture_dir: Path) -> str:
     parts = [_p(f"{capture_dir}: {len(capture.frames)} frames, body model {capture.body_model}"
                 + (f", broken frames {broken}" if broken else "")
                 + (", with ground truth (synthetic)" if capture.has_ground_truth else "") + ".")]  # fmt: skip
+    if (capture_dir / "import.json").is_file():
+        imported = read_json(capture_dir / "import.json")
+        skipped = imported["scans_without_fit"] + imported["fits_without_scan"]
+        note = f"; frames skipped for a missing scan or fit: {skipped}" if skipped else ""
+        parts.append(_p(f"Imported (avh capture import) from {imported['scans']} and {imported['fits']}, "
+                        f"world up {imported['world_up']}{note}."))  # fmt: skip
     if (capture_dir / "contact_sheet.png").is_file():
         parts.append(figure(capture_dir / "contact_sheet.png", "a few scans of the capture"))
     return _section("Capture", *parts)
