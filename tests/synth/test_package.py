@@ -154,9 +154,9 @@ def test_frame_recipe_places_the_displaced_avatar(package, anny_body, skin_verte
 
 
 def test_a_clip_from_fits_or_an_smpl_motion_goes_into_motion_json(tmp_path, anny_run, anny_body):
-    from avh.body.motion import Motion, write_easymocap
+    from avh.body.motion import Motion, read_motion, write_easymocap
     from avh.capture.layout import FrameFit, write_fit
-    from avh.synth.stage import read_motion_fits
+    from avh.synth.stage import motion_fits
 
     fits = tmp_path / "capture" / "fits"
     rng = np.random.default_rng(5)
@@ -182,7 +182,7 @@ def test_a_clip_from_fits_or_an_smpl_motion_goes_into_motion_json(tmp_path, anny
     write_easymocap(tmp_path / "mocap", Motion(poses, np.zeros((4, 3)), np.zeros((4, 3)), None, 30, "origin"))
     spec = export_avatar(anny_run, tmp_path / "p", motion=tmp_path / "mocap", fps=50)  # EasyMocap has none
     clip = json.loads((tmp_path / "p" / "motion.json").read_text())
-    expected = read_motion_fits(tmp_path / "mocap", anny_body)
+    expected = motion_fits(read_motion(tmp_path / "mocap"), anny_body)
     assert (spec["motion"]["fps"], clip["frames"]) == (50, 4)
     np.testing.assert_allclose(clip["pose"][3], expected["000003"].pose, atol=1e-6)  # retargeted onto anny
     export_avatar(anny_run, tmp_path / "p")  # no clip now: no stale motion.json

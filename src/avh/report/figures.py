@@ -99,7 +99,7 @@ def comparison(
         maps = [Panel(np.clip(np.rint(_image(one.texture) * 255), 0, 255).astype(np.uint8), "true texture")]
         for name, predict in predictors.items():
             texture, displacement = predict(one.pose)
-            scores = evaluate(predict, one)
+            scores = evaluate(lambda _, maps=(texture, displacement): maps, one)  # the maps just made
             mesh = build_avatar(run.body, run.shape, fit, _image(texture), _image(displacement), layout)
             renders.append(Panel(render(mesh, camera), name, scores["psnr_db"], scores["displacement_mm"]))
             error = np.linalg.norm(_image(displacement) - _image(one.displacement), axis=-1) * 1000

@@ -24,7 +24,7 @@ import numpy as np
 
 from avh.body.anny import AnnyBody
 from avh.body.base import BodyModel
-from avh.body.motion import Motion, read_motion
+from avh.body.motion import Motion
 from avh.body.smpl import SMPLBody
 from avh.capture.layout import FrameFit, frame_name, read_fit
 from avh.errors import AvhError
@@ -80,14 +80,6 @@ def read_poses(path: str | os.PathLike, n_joints: int) -> dict[str, FrameFit]:
             raise AvhError(f"{file}: 'pose' has {len(fit.pose)} joints, the run's body {n_joints}")
         fits[file.stem] = fit
     return fits
-
-
-def read_motion_fits(
-    path: str | os.PathLike, body: BodyModel, every: int = 1, limit: int | None = None
-) -> dict[str, FrameFit]:
-    """The frames of an SMPL motion (an AMASS ``.npz``, or EasyMocap JSON: a file or a folder) as fits
-    of ``body`` (:func:`motion_fits`)."""
-    return motion_fits(read_motion(path), body, every, limit)
 
 
 def motion_fits(
