@@ -19,7 +19,7 @@ from avh.bake.register import RegisterConfig
 from avh.bake.stage import BakeStageConfig
 from avh.capture.ingest import ImportConfig
 from avh.cli_errors import DEBUG_ENV, AvhGroup, route_output, set_debug
-from avh.cli_options import Fields, config_options
+from avh.cli_options import Fields, config_options, path
 from avh.dataset.select import SelectConfig
 from avh.dataset.selection import SelectStageConfig
 from avh.demo import DemoConfig
@@ -66,8 +66,10 @@ TRAIN = Fields(TrainConfig, "train", stage="train", into=("stage", "train"))
 @body_app.command("info")
 def body_info(
     model: Annotated[str, typer.Option(help="'anny' or 'smpl'")] = "anny",
-    model_path: Annotated[Path | None, typer.Option(help="SMPL model file (.npz or .pkl)")] = None,
-    uv_path: Annotated[Path | None, typer.Option(help="SMPL UV layout OBJ")] = None,
+    model_path: Annotated[
+        Path | None, typer.Option(help="SMPL model file (.npz or .pkl)", parser=path)
+    ] = None,
+    uv_path: Annotated[Path | None, typer.Option(help="SMPL UV layout OBJ", parser=path)] = None,
 ) -> None:
     """Print a body model's mesh, UV layout and pose joints."""
     from avh.body import load_body
@@ -166,7 +168,9 @@ def export_avatar_cmd(config: PackageConfig) -> None:
 
 @app.command("view")
 def view_cmd(
-    package: Annotated[Path, typer.Argument(help="avatar package folder written by 'avh export-avatar'")],
+    package: Annotated[
+        Path, typer.Argument(help="avatar package folder written by 'avh export-avatar'", parser=path)
+    ],
     port: Annotated[
         int, typer.Option(help="local port to serve on (0: any free one)", min=0, max=65535)
     ] = 8765,

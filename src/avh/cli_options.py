@@ -98,19 +98,28 @@ def _default_text(group: Fields, f: dataclasses.Field) -> str:
     return f" ({text})" if text else ""
 
 
+def path(text: str) -> Path:
+    """A path given on the command line; an empty one (``--out ''``, which would mean the current folder)
+    is refused."""
+    if not text.strip():
+        raise typer.BadParameter("an empty path")
+    return Path(text)
+
+
 def _parameter(group: Fields, f: dataclasses.Field) -> inspect.Parameter:
     kind = _option_type(group.cls, f)
     help_text = field_docs(group.cls).get(f.name, "") + _default_text(group, f)
     name = group.parameter(f)
+    parser = {"parser": path} if kind is Path else {}
     if f.name in group.arguments:
-        info: Any = typer.Argument(help=help_text, show_default=False)
+        info: Any = typer.Argument(help=help_text, show_default=False, **parser)
         return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=_annotated(kind, info))
     flag = "--" + name.replace("_", "-")
     names = [f"{flag}/--no-{flag[2:]}" if kind is bool else flag]
     if f.name in group.aliases:
         names.append(group.aliases[f.name])
     required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-    info = typer.Option(*names, help=help_text, show_default=False)
+    info = typer.Option(*names, help=help_text, show_default=False, **parser)
     if required:
         return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=_annotated(kind, info))
     annotation = _annotated(kind | None, info)

@@ -71,6 +71,7 @@ SYNTH = _options(
         folder_of({"m.npz": "junk"}),
     ),
     ("synth-out-file", "capture synth --out {file} --frames 2", ("{file}", "is a file"), None),
+    ("synth-out-empty", "capture synth --out '' --frames 2", ("--out", "an empty path"), None),
     ("synth-out-under-file", "capture synth --out {file}/cap --frames 2", ("{file}", "is a file"), None),
     ("synth-out-readonly", "capture synth --out {ro}/cap --frames 2", ("{ro}", "read-only"), None),
     (
@@ -522,6 +523,12 @@ TRAIN = (
         ("train-resume-nothing", f"{TRAIN_ON} --resume", ("--resume", "no checkpoint"), None),
         ("train-resume-and-force", f"{TRAIN_ON} --resume --force", ("--resume", "--force"), None),
         ("train-out-file", f"train {{dataset}} --out {{file}} {TINY}", ("{file}", "is a file"), None),
+        (
+            "train-into-its-dataset",
+            f"train {{dataset}} --out {{dataset}} {TINY}",
+            ("{dataset}", "dataset folder"),
+            None,
+        ),
         ("train-out-readonly", f"train {{dataset}} --out {{ro}}/run {TINY}", ("{ro}", "read-only"), None),
         (
             "train-other-settings",

@@ -355,6 +355,8 @@ def run(config: TrainStageConfig) -> TrainResult:
     to the model's resolution; the number of joints comes from the dataset."""
     train_data: Frames
     val_data: Frames
+    if (Path(config.out) / INDEX).exists():
+        raise AvhError(f"{config.out}: is a dataset folder; write the run elsewhere")
     model_config = config.model
     model_config.check_sizes()
     resolve_device(config.train.device)  # before the data: a device that is not there fails at once
