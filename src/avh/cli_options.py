@@ -110,16 +110,16 @@ def _parameter(group: Fields, f: dataclasses.Field) -> inspect.Parameter:
     kind = _option_type(group.cls, f)
     help_text = field_docs(group.cls).get(f.name, "") + _default_text(group, f)
     name = group.parameter(f)
-    parser = {"parser": path} if kind is Path else {}
+    parser = path if kind is Path else None
     if f.name in group.arguments:
-        info: Any = typer.Argument(help=help_text, show_default=False, **parser)
+        info: Any = typer.Argument(help=help_text, show_default=False, parser=parser)
         return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=_annotated(kind, info))
     flag = "--" + name.replace("_", "-")
     names = [f"{flag}/--no-{flag[2:]}" if kind is bool else flag]
     if f.name in group.aliases:
         names.append(group.aliases[f.name])
     required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-    info = typer.Option(*names, help=help_text, show_default=False, **parser)
+    info = typer.Option(*names, help=help_text, show_default=False, parser=parser)
     if required:
         return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=_annotated(kind, info))
     annotation = _annotated(kind | None, info)
