@@ -17,6 +17,7 @@ from avh.avatar.package import PackageConfig
 from avh.bake.frame import BakeConfig
 from avh.bake.register import RegisterConfig
 from avh.bake.stage import BakeStageConfig
+from avh.body.motion import MotionOptions
 from avh.capture.ingest import ImportConfig
 from avh.cli_errors import DEBUG_ENV, AvhGroup, route_output, set_debug
 from avh.cli_options import Fields, config_options, path
@@ -152,7 +153,10 @@ def export_onnx_cmd(config: ExportConfig) -> None:
 
 
 @app.command("export-avatar")
-@config_options(Fields(PackageConfig, "config", arguments=("run",)))
+@config_options(
+    Fields(PackageConfig, "config", arguments=("run",), skip=("motion_options",)),
+    Fields(MotionOptions, "motion_options", into=("config", "motion_options")),
+)
 def export_avatar_cmd(config: PackageConfig) -> None:
     """Export a run as a real-time avatar package: the network (ONNX), the skinned body (GLB), how an
     engine drives them (JSON), and optionally a motion clip to play."""
@@ -204,7 +208,10 @@ def report_cmd(config: ReportConfig) -> None:
 
 
 @app.command("animate")
-@config_options(Fields(AnimateConfig, "config", arguments=("run",)))
+@config_options(
+    Fields(AnimateConfig, "config", arguments=("run",), skip=("motion_options",)),
+    Fields(MotionOptions, "motion_options", into=("config", "motion_options")),
+)
 def animate_cmd(config: AnimateConfig) -> None:
     """Synthesize the maps of new poses (fits, or an SMPL motion retargeted to the run's body) and write
     each as a textured, displaced mesh."""
@@ -233,7 +240,10 @@ def capture_import(config: ImportConfig) -> None:
 
 
 @capture_app.command("synth")
-@config_options(Fields(SynthConfig, "config", stage="capture"))
+@config_options(
+    Fields(SynthConfig, "config", stage="capture", skip=("motion_options",)),
+    Fields(MotionOptions, "motion_options", into=("config", "motion_options")),
+)
 def capture_synth(config: SynthConfig) -> None:
     """Write the synthetic performer: scans, fits and ground truth in the capture folder layout."""
     from avh.synthetic import capture

@@ -17,7 +17,7 @@ import contextlib
 import os
 import time
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,11 +27,9 @@ from avh import checks
 from avh.avatar.mesh import avatar_layout, build_avatar
 from avh.avatar.synthesize import Run, load_run, synthesize
 from avh.bake.maps import write_maps
-from avh.body.anny import AnnyBody
 from avh.body.base import BodyModel
 from avh.body.fit import FrameFit, posed_root
-from avh.body.motion import Motion, read_motion
-from avh.body.smpl import SMPLBody
+from avh.body.motion import Motion, MotionOptions, read_motion
 from avh.capture.layout import frame_name, read_fit
 from avh.errors import AvhError
 from avh.geometry.gltf import write_glb
@@ -61,7 +59,9 @@ class AnimateConfig:
     poses: Path | None = None
     """A fit JSON, or a folder of NNNNNN.json fits (a capture's fits/, avh fit's output)."""
     motion: Path | None = None
-    """An SMPL motion instead: AMASS .npz, EasyMocap .json or a folder of them."""
+    """A motion instead: AMASS .npz, EasyMocap .json or a folder of them, or BVH."""
+    motion_options: MotionOptions = field(default_factory=MotionOptions)
+    """How the motion is read: its world's axes, EasyMocap's person, a BVH joint map."""
     every: int = 1
     """With a motion: animate every N-th frame."""
     max_frames: int | None = None
@@ -123,7 +123,7 @@ def run(config: AnimateConfig) -> AnimateResult:
         fits = read_poses(config.poses, len(loaded.body.pose_joints))
     else:
         assert config.motion is not None
-        clip = read_motion(config.motion)
+        clip = read_motion(config.motion, config.motion_options, loaded.body)
         fits, rate = motion_fits(clip, loaded.body, config.every, config.max_frames), clip.fps / config.every
     return animate(loaded, fits, config.out, config, rate if config.fps is None else config.fps)
 
@@ -153,19 +153,14 @@ def read_poses(path: str | os.PathLike, n_joints: int) -> dict[str, FrameFit]:
 def motion_fits(
     motion: Motion, body: BodyModel, every: int = 1, limit: int | None = None
 ) -> dict[str, FrameFit]:
-    """The frames of an SMPL ``motion`` as fits of ``body``, named by their 6-digit frame index:
-    retargeted onto anny (:mod:`avh.body.retarget`), or placed about the model origin for an SMPL body;
-    every ``every``-th frame, at most ``limit`` of them."""
-    from avh.body.retarget import retarget_motion
+    """The frames of an SMPL ``motion`` as fits of ``body``, named by their 6-digit frame index, after
+    the upright guard: retargeted onto anny, or placed about the model origin for an SMPL body
+    (:func:`avh.body.retarget.body_motion`); every ``every``-th frame, at most ``limit`` of them."""
+    from avh.body.retarget import body_motion
 
     if every < 1 or (limit is not None and limit < 1):
         raise AvhError(f"every and limit must be at least 1, got {every} and {limit}")
-    if isinstance(body, AnnyBody):
-        motion = retarget_motion(motion, body)
-    elif isinstance(body, SMPLBody):
-        motion = motion.to_origin(body)
-    else:
-        raise AvhError(f"{motion.source}: an SMPL motion drives anny or SMPL bodies, not {body.name!r}")
+    motion = body_motion(motion, body)
     frames = range(0, len(motion.poses), every)[:limit]
     return {
         frame_name(f): FrameFit(motion.poses[f], motion.global_rotation[f], motion.translation[f])

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +35,7 @@ from avh.avatar.mesh import fill_outside, nearest_valid
 from avh.avatar.synthesize import Run, load_run, synthesize
 from avh.body.anny import SMPL_TO_ANNY, AnnyBody
 from avh.body.fit import FrameFit
-from avh.body.motion import read_motion
+from avh.body.motion import MotionOptions, read_motion
 from avh.capture.layout import CAPTURE_FILE
 from avh.errors import AvhError
 from avh.geometry.gltf import ARRAY_BUFFER, GLTF_AXES, GltfBuffer, glb_bytes, split_seams, textured_document
@@ -296,11 +296,12 @@ MOTION_SPEC = {
 
 
 def read_clip(
-    path: str | os.PathLike, run: Run, fps: float | None = None
+    path: str | os.PathLike, run: Run, fps: float | None = None, options: MotionOptions | None = None
 ) -> tuple[dict[str, FrameFit], float]:
     """A clip for ``run``'s body and its frame rate: a folder of ``NNNNNN.json`` fits (a capture's
     ``fits/``, ``avh fit``'s output; ``fps`` default: the capture's beside it, else 25) or an SMPL motion
-    (AMASS ``.npz``, EasyMocap JSON; retargeted as ``avh animate --motion`` does; default: its rate)."""
+    (AMASS ``.npz``, EasyMocap JSON, BVH, read with ``options``; retargeted as ``avh animate --motion``
+    does; default: its rate)."""
     path = Path(path)
     fit_files = sorted(p for p in path.glob("*.json") if p.stem.isdigit()) if path.is_dir() else []
     first = read_json(fit_files[0]) if fit_files else None
@@ -309,7 +310,7 @@ def read_clip(
         capture = read_json(path.parent / CAPTURE_FILE) if (path.parent / CAPTURE_FILE).is_file() else {}
         rate = capture.get("fps", CLIP_FPS) if isinstance(capture, dict) else CLIP_FPS
     else:
-        motion = read_motion(path)
+        motion = read_motion(path, options, run.body)
         fits, rate = motion_fits(motion, run.body), motion.fps
     rate = fps if fps is not None else rate
     if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 < rate < math.inf:
@@ -357,7 +358,9 @@ class PackageConfig:
     influences: int = 4
     """Skin weights per vertex: 4 (three.js's limit) or 8 (exact)."""
     motion: Path | None = None
-    """A clip for motion.json: a fits folder, or an SMPL motion (.npz, EasyMocap)."""
+    """A clip for motion.json: a fits folder, or a motion (AMASS .npz, EasyMocap, BVH)."""
+    motion_options: MotionOptions = field(default_factory=MotionOptions)
+    """How the motion is read: its world's axes, EasyMocap's person, a BVH joint map."""
     fps: float | None = None
     """The clip's frame rate (default: the clip's own)."""
 
@@ -391,9 +394,9 @@ def run(config: PackageConfig, loaded: Run | None = None) -> PackageResult:
             f"{loaded.root}: export-avatar supports anny runs, this one's body is {loaded.body.name!r}"
         )
     out = Path(config.out)
-    clip = (
-        motion_document(*read_clip(config.motion, loaded, config.fps)) if config.motion is not None else None
-    )
+    clip = None
+    if config.motion is not None:
+        clip = motion_document(*read_clip(config.motion, loaded, config.fps, config.motion_options))
     with open_output(out):
         skin = skinned_body(loaded.body, loaded.shape, config.influences)
         names = [loaded.body.bone_labels[b] for b in skin.bones]

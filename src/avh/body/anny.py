@@ -129,6 +129,7 @@ class AnnyBody:
             self._joint_bones[SMPL_JOINTS.index(f"{'left' if side == 'l' else 'right'}_hand")] = bones.index(
                 f"middle_01_{side}"
             )
+        self._default_heads: dict[str, np.ndarray] | None = None
         self.skinning_weights = self._fold_weights(model.dense_vertex_bone_weights.numpy())
         self.valid_faces = self._skin_component()
 
@@ -176,10 +177,14 @@ class AnnyBody:
         return deltas
 
     def rest_bone_heads(self, shape: torch.Tensor | None = None) -> dict[str, np.ndarray]:
-        """Each bone's head at rest (root frame), by bone name."""
+        """Each bone's head at rest (root frame), by bone name (the default shape's computed once)."""
+        if shape is None and self._default_heads is not None:
+            return {name: head.copy() for name, head in self._default_heads.items()}
         out = self.model(phenotype_kwargs=self._phenotypes(shape, 1))
-        heads = out["bone_poses"][0, :, :3, 3].numpy()
-        return dict(zip(self.bone_labels, heads, strict=True))
+        heads = dict(zip(self.bone_labels, out["bone_poses"][0, :, :3, 3].numpy(), strict=True))
+        if shape is None:
+            self._default_heads = {name: head.copy() for name, head in heads.items()}
+        return heads
 
     def _phenotypes(self, shape: torch.Tensor | None, batch: int) -> torch.Tensor:
         if shape is None:

@@ -20,10 +20,13 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import torch
 
+from avh import checks
+from avh.body.axes import AMASS_WORLD, AXES, EASYMOCAP_WORLD, SMPL_WORLD, World, declared_world
 from avh.errors import AvhError, finite_array
 from avh.storage import read_json, write_json
 
 if TYPE_CHECKING:
+    from avh.body.base import BodyModel
     from avh.body.smpl import SMPLBody
 
 N_POSE_JOINTS = 23
@@ -32,6 +35,36 @@ N_SMPLH_BODY_JOINTS = 21
 AMASS_DEFAULT_FPS = 30.0
 AMASS_KEYS = ("poses", "root_orient", "pose_body", "trans", "betas", "mocap_framerate", "mocap_frame_rate")
 EASYMOCAP_DEFAULT_FPS = 30.0
+EASYMOCAP_POSES = {72: (True, N_POSE_JOINTS), 69: (False, N_POSE_JOINTS), 66: (True, 21), 63: (False, 21)}
+"""EasyMocap's ``poses`` lengths (easymocap/bodymodel/smpl.py, smplx.py): whether they start with the root
+(3 zeros; the global rotation is ``Rh``), and the body joints that follow. 72/69: SMPL with or without
+the root; 66/63: the body of SMPL-H/X (their hands in ``handl``/``handr``, the face in ``expression``).
+The older ``smplmodel`` writes SMPL-H as 78 (66 + 2 × 6 hand PCA) and SMPL-X as 87 (+ jaw, eyes): their
+first 66 are the same body."""
+
+
+@dataclass
+class MotionOptions:
+    """How to read a motion file (``--motion``): its world and, per format, what to take from it."""
+
+    world_up: str | None = None
+    """The motion's up axis: x, y, z, -x, -y or -z (default: the format's: AMASS z, EasyMocap z, BVH y)."""
+    world_front: str | None = None
+    """The motion's front axis (default: the format's, or the one that goes with --world-up)."""
+    person_id: int | None = None
+    """EasyMocap: the person to read (default: the first person of the first frame)."""
+    joint_map: Path | None = None
+    """BVH: a JSON object of SMPL joint name → the file's joint name (default: CMU, Mixamo and SMPL names
+    are recognised)."""
+
+    def __post_init__(self) -> None:
+        checks.one_of(self, "world_up", AXES)
+        checks.one_of(self, "world_front", AXES)
+        checks.at_least(self, 0, "person_id")
+
+    def world(self, default: World) -> World:
+        """The declared world, the format's ``default`` where nothing is given."""
+        return declared_world(default, self.world_up, self.world_front)
 
 
 @dataclass
@@ -40,7 +73,8 @@ class Motion:
 
     ``poses`` (T, 23, 3) axis-angle of SMPL's non-root joints; ``global_rotation`` and ``translation``
     (T, 3), placed as ``rotation_center`` says (see the module docstring); ``betas`` (n,) or None;
-    ``fps`` frames per second; ``source`` the file or folder read, for messages.
+    ``fps`` frames per second; ``source`` the file or folder read, for messages; ``world`` the axes of
+    the world that the global placement is in (:mod:`avh.body.axes`; SMPL's own by default).
     """
 
     poses: np.ndarray
@@ -50,6 +84,7 @@ class Motion:
     fps: float
     rotation_center: Literal["origin", "pelvis"]
     source: Path | None = None
+    world: World = SMPL_WORLD
 
     def __post_init__(self) -> None:
         where = f"{self.source}: " if self.source is not None else ""
@@ -109,20 +144,31 @@ def _float_array(value: object, name: str, where: str, shape: tuple[int, ...] | 
     return finite_array(value, f"{where}{name}", shape)
 
 
-def read_motion(path: str | os.PathLike) -> Motion:
-    """Read a motion by its kind: an AMASS ``.npz``, or EasyMocap JSON (a ``.json`` file or a folder)."""
+def read_motion(
+    path: str | os.PathLike, options: MotionOptions | None = None, body: BodyModel | None = None
+) -> Motion:
+    """Read a motion by its kind: an AMASS ``.npz``, EasyMocap JSON (a ``.json`` file or a folder) or a
+    ``.bvh`` (retargeted onto SMPL's joints for ``body``'s rest skeleton: :mod:`avh.body.bvh`)."""
     path = Path(path)
-    if path.is_dir() or path.suffix == ".json":
-        return read_easymocap(path)
-    if path.suffix == ".npz":
-        return read_amass(path)
-    raise AvhError(f"{path}: not a motion: expected an AMASS .npz, an EasyMocap .json or a folder of them")
+    options = options or MotionOptions()
+    if path.is_dir() or path.suffix.lower() == ".json":
+        return read_easymocap(path, options.person_id, world=options.world(EASYMOCAP_WORLD))
+    if path.suffix.lower() == ".npz":
+        return read_amass(path, options.world(AMASS_WORLD))
+    if path.suffix.lower() == ".bvh":
+        from avh.body.bvh import read_bvh_motion
+
+        return read_bvh_motion(path, body, options)
+    raise AvhError(
+        f"{path}: not a motion: expected an AMASS .npz, an EasyMocap .json or a folder of them, or a .bvh"
+    )
 
 
-def read_amass(path: str | os.PathLike) -> Motion:
+def read_amass(path: str | os.PathLike, world: World = AMASS_WORLD) -> Motion:
     """Read an AMASS-style ``.npz``: ``poses`` (T, 72) SMPL, or (T, 156) SMPL-H / (T, 165) SMPL-X
     (or ``root_orient`` (T, 3) with ``pose_body`` (T, 63)), ``trans`` (T, 3), optional ``betas`` and
-    ``mocap_framerate`` / ``mocap_frame_rate`` (30 fps when absent).
+    ``mocap_framerate`` / ``mocap_frame_rate`` (30 fps when absent). ``world``: AMASS's Z up unless the
+    file is known to be in another (SMPL's native Y up: ``World("y", "z")``).
 
     SMPL-H and SMPL-X number their body joints 1-21 as SMPL does, then the hands' fingers; SMPL's hand
     joints 22 and 23 (left_hand, right_hand) have no counterpart there and are set to zero. The global
@@ -168,20 +214,26 @@ def read_amass(path: str | os.PathLike) -> Motion:
         fps=fps.item(),
         rotation_center="pelvis",
         source=path,
+        world=world,
     )
 
 
 def read_easymocap(
-    path: str | os.PathLike, person_id: int | None = None, fps: float = EASYMOCAP_DEFAULT_FPS
+    path: str | os.PathLike,
+    person_id: int | None = None,
+    fps: float = EASYMOCAP_DEFAULT_FPS,
+    world: World = EASYMOCAP_WORLD,
 ) -> Motion:
     """Read EasyMocap's SMPL output: a folder of per-frame JSON files (sorted by name), or one file.
 
-    Each file holds a list of people ``{"id", "Rh": [[3]], "Th": [[3]], "poses": [[72]], "shapes":
-    [[n]]}``; ``person_id`` picks one (default: the first person of the first frame), who must be in
-    every frame. ``poses`` may also be (1, 66), SMPL-X/H's body, whose missing hand joints are zero.
-    EasyMocap keeps the global rotation in Rh, applied about the model origin, then adds Th:
-    ``rotation_center="origin"``; ``poses[:, :3]`` must therefore be zero. ``betas`` are the shapes'
-    mean over frames (EasyMocap shares them). JSON has no frame rate: ``fps`` gives it.
+    Each file holds a list of people ``{"id", "Rh": [[3]], "Th": [[3]], "poses": [[n]], "shapes":
+    [[m]]}`` (or ``{"annots": [...]}``); ``person_id`` picks one (default: the first person of the first
+    frame), who must be in every frame. ``poses`` is any of ``EASYMOCAP_POSES`` (78 and 87: their first
+    66); SMPL joints that SMPL-H/X lack (the hand joints 22, 23) are zero, and ``handl``, ``handr`` and
+    ``expression`` are not used (the avatar's fingers follow no hand pose). EasyMocap keeps the global
+    rotation in Rh, applied about the model origin, then adds Th: ``rotation_center="origin"``; a root in
+    ``poses`` must therefore be zero. ``betas`` are the shapes' mean over frames (EasyMocap shares them).
+    JSON has no frame rate: ``fps`` gives it. Its ``keypoints3d`` output (joint positions) is refused.
     """
     path = Path(path)
     if path.is_dir():
@@ -197,13 +249,14 @@ def read_easymocap(
     people = [_person(file, person_id) for file in files]
     poses, rotations, translations, shapes = [], [], [], []
     for file, person in zip(files, people, strict=True):
-        pose = _field(person, "poses", file, (1, 72), (1, 66))[0]
-        if np.abs(pose[:3]).max() > 1e-6:
+        pose = _field(person, "poses", file, *[(1, n) for n in (*EASYMOCAP_POSES, 78, 87)])[0]
+        has_root, n_body = EASYMOCAP_POSES.get(len(pose), (True, 21))
+        if has_root and np.abs(pose[:3]).max() > 1e-6:
             raise AvhError(
                 f"{file}: poses[:, :3] (a root rotation about the pelvis) is not zero; avh reads "
                 "EasyMocap's convention, with the global rotation in Rh"
             )
-        body = pose[3:].reshape(-1, 3)
+        body = pose[3 * has_root : 3 * (has_root + n_body)].reshape(-1, 3)
         poses.append(np.concatenate([body, np.zeros((N_POSE_JOINTS - len(body), 3))]))
         rotations.append(_field(person, "Rh", file, (1, 3))[0])
         translations.append(_field(person, "Th", file, (1, 3))[0])
@@ -219,6 +272,7 @@ def read_easymocap(
         fps=fps,
         rotation_center="origin",
         source=path,
+        world=world,
     )
 
 
@@ -229,6 +283,11 @@ def _person(file: Path, person_id: int | None) -> dict:
         data = data.get("annots", [data])
     if not isinstance(data, list) or not data or not all(isinstance(p, dict) for p in data):
         raise AvhError(f"{file}: not EasyMocap SMPL output: expected a list of people (dicts)")
+    if all("keypoints3d" in p and "poses" not in p for p in data):
+        raise AvhError(
+            f"{file}: EasyMocap keypoints3d output (3D joint positions), not SMPL fits: avh needs "
+            "EasyMocap's SMPL fitting output (its smpl/ folder: poses, Rh, Th, shapes)"
+        )
     if person_id is None:
         return data[0]
     for person in data:

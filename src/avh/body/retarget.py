@@ -9,22 +9,33 @@ Three differences are bridged:
   direction (±X); the anny rotation of joint c with parent p is then ``D_c = O_pᵀ R_c O_c``, so that
   each anny bone points where the SMPL bone points. ``O`` is the identity for the legs and spine,
   which rest alike in both models. Angles between bones are kept: a 90° SMPL elbow is a 90° anny elbow.
-- **Root.** Global rotation ``C R Cᵀ``; translation chosen so that anny's pelvis lands where SMPL's
-  pelvis is (in anny's axes). SMPL's rest pelvis offset comes from the user's SMPL model when one is
-  given, else from ``SMPL_MEAN_PELVIS``, an approximation of it (a few millimetres off per body).
+- **Root.** Global rotation ``M R Cᵀ``, ``M`` the rotation from the motion's world (``Motion.world``,
+  :mod:`avh.body.axes`) into anny's (``C`` for SMPL's native Y-up world, the identity for AMASS's
+  Z up); translation chosen so that anny's pelvis lands where SMPL's pelvis is. SMPL's rest pelvis
+  offset comes from the user's SMPL model when one is given, else from ``SMPL_MEAN_PELVIS``, an
+  approximation of it (a few millimetres off per body).
+
+:func:`body_motion` is the one way a motion reaches a body: the upright guard
+(:func:`check_motion_upright`), then retargeting onto anny or, for an SMPL body, the origin convention
+in SMPL's axes.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import roma
 import torch
 
-from avh.body.anny import AnnyBody
+from avh.body.anny import SMPL_TO_ANNY, AnnyBody
+from avh.body.axes import ANNY_WORLD, SMPL_WORLD, check_upright, world_rotation
 from avh.body.base import BodyModel
 from avh.body.motion import Motion
+from avh.body.skeleton import forward_kinematics, relative_offsets
 from avh.body.smpl import SMPL_JOINT_NAMES as SMPL_JOINTS
-from avh.body.smpl import SMPL_PARENTS
+from avh.body.smpl import SMPL_PARENTS, SMPLBody
+from avh.errors import AvhError
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 """SMPL (Y up, front +Z) → anny (Z up, front −Y) axes: +90° about X."""
@@ -76,10 +87,10 @@ def retarget_motion(motion: Motion, body: AnnyBody, smpl: BodyModel | None = Non
         pelvis_world = pelvis_local[None] + trans
     else:  # EasyMocap: rotation about the model origin, then Th
         pelvis_world = rot_smpl @ pelvis_local + trans
-    conv = Y_UP_TO_Z_UP
-    rot_anny = conv @ rot_smpl @ conv.T
+    world = world_rotation(motion.world, ANNY_WORLD)
+    rot_anny = world @ rot_smpl @ Y_UP_TO_Z_UP.T
     anny_pelvis = body.rest_bone_heads()["pelvis"].astype(np.float64)
-    translation = pelvis_world @ conv.T - rot_anny @ anny_pelvis
+    translation = pelvis_world @ world.T - rot_anny @ anny_pelvis
     return Motion(
         poses=retarget_pose(body, motion.poses).numpy().astype(np.float32),
         global_rotation=roma.rotmat_to_rotvec(torch.as_tensor(rot_anny)).numpy().astype(np.float32),
@@ -88,6 +99,75 @@ def retarget_motion(motion: Motion, body: AnnyBody, smpl: BodyModel | None = Non
         fps=motion.fps,
         rotation_center="origin",
         source=motion.source,
+        world=ANNY_WORLD,
+    )
+
+
+def smpl_rest_joints(body: BodyModel, betas: np.ndarray | None = None) -> np.ndarray:
+    """(24, 3) the rest joints of ``body`` as an SMPL skeleton in SMPL's axes (Y up, front +Z), in SMPL's
+    T-pose: an SMPL body's own (``betas`` its shape, default zero); anny's joints (default shape) turned
+    into SMPL's axes with each arm straightened along ±X as :func:`rest_offsets` has it."""
+    if isinstance(body, SMPLBody):
+        shape = None if betas is None else torch.as_tensor(betas, dtype=body.dtype)
+        posed = body.forward(torch.zeros(1, len(body.pose_joints), 3, dtype=body.dtype), shape).joints
+        return posed[0].detach().double().numpy()
+    if not isinstance(body, AnnyBody):
+        raise AvhError(f"an SMPL motion drives anny or SMPL bodies, not {body.name!r}")
+    heads = body.rest_bone_heads()
+    joints = np.stack([heads[SMPL_TO_ANNY[name][0]] for name in SMPL_JOINTS]).astype(np.float64)
+    for side in "lr":  # the hand joint sits at the middle finger's knuckle (AnnyBody)
+        joints[SMPL_JOINTS.index(f"{'left' if side == 'l' else 'right'}_hand")] = heads[f"middle_01_{side}"]
+    offsets = relative_offsets(joints, SMPL_PARENTS)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        for joint in ("elbow", "wrist", "hand"):
+            index = SMPL_JOINTS.index(f"{side}_{joint}")
+            offsets[index] = [sign * np.linalg.norm(offsets[index]), 0.0, 0.0]
+    rest = forward_kinematics(offsets, SMPL_PARENTS, np.eye(3)[None, None].repeat(len(SMPL_JOINTS), 1))[1][0]
+    return rest @ Y_UP_TO_Z_UP  # anny's axes → SMPL's (Cᵀ applied to each row)
+
+
+def feet_to_head(motion: Motion, rest_joints: np.ndarray) -> np.ndarray:
+    """(T, 3) per frame the direction from the middle of the ankles to the head, in the motion's world,
+    of the SMPL skeleton ``rest_joints`` (24, 3) posed by ``motion``."""
+    local = np.concatenate(
+        [
+            roma.rotvec_to_rotmat(torch.as_tensor(motion.global_rotation, dtype=torch.float64))[:, None],
+            roma.rotvec_to_rotmat(torch.as_tensor(motion.poses, dtype=torch.float64)),
+        ],
+        axis=1,
+    )
+    positions = forward_kinematics(relative_offsets(rest_joints, SMPL_PARENTS), SMPL_PARENTS, local)[1]
+    head = positions[:, SMPL_JOINTS.index("head")]
+    ankles = positions[:, [SMPL_JOINTS.index("left_ankle"), SMPL_JOINTS.index("right_ankle")]].mean(axis=1)
+    return head - ankles
+
+
+def check_motion_upright(motion: Motion, body: BodyModel, option: str = "--world-up") -> None:
+    """The upright guard (:func:`avh.body.axes.check_upright`) for an SMPL motion, on ``body``'s rest
+    skeleton as SMPL's (:func:`smpl_rest_joints`)."""
+    rest = smpl_rest_joints(body, motion.betas_for(body.shape_dim) if isinstance(body, SMPLBody) else None)
+    check_upright(feet_to_head(motion, rest), motion.world, motion.source, option)
+
+
+def body_motion(motion: Motion, body: BodyModel, smpl: BodyModel | None = None) -> Motion:
+    """An SMPL ``motion`` as fits of ``body`` in the body's own axes, after the upright guard: retargeted
+    onto anny (``smpl``, when given, places SMPL's pelvis exactly), or for an SMPL body in the origin
+    convention (:meth:`Motion.to_origin`) with its world turned into SMPL's axes."""
+    check_motion_upright(motion, smpl if smpl is not None else body)
+    if isinstance(body, AnnyBody):
+        return retarget_motion(motion, body, smpl)
+    if not isinstance(body, SMPLBody):
+        raise AvhError(f"{motion.source}: an SMPL motion drives anny or SMPL bodies, not {body.name!r}")
+    motion = motion.to_origin(body)
+    world = world_rotation(motion.world, SMPL_WORLD)
+    rotation = torch.as_tensor(world) @ roma.rotvec_to_rotmat(
+        torch.as_tensor(motion.global_rotation).double()
+    )
+    return replace(
+        motion,
+        global_rotation=roma.rotmat_to_rotvec(rotation).numpy().astype(np.float32),
+        translation=(motion.translation @ world.T).astype(np.float32),
+        world=SMPL_WORLD,
     )
 
 

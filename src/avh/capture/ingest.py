@@ -7,12 +7,14 @@ output (a folder of per-frame JSON files numbered the same way, or one file) or 
 (frame i is row i). Frames with both a scan and a fit are imported; the others are listed in
 ``import.json``.
 
-The capture keeps the body model's axes (anny: Z up; SMPL: Y up). ``world_up`` names the up axis of the
-scans' and fits' world (SMPL/AMASS: y; many multi-view EasyMocap calibrations: z), and one rotation ``M``
-about X takes that world into the body model's axes, for the scans and the fits alike. For anny the SMPL
-fits are retargeted (:func:`avh.body.retarget.retarget_motion`: poses, global rotation, anny's pelvis on
-SMPL's); its shape starts at anny's default, for ``avh fit`` to estimate. For SMPL the fits are copied
-(AMASS's pelvis-centred rotation turned into EasyMocap's origin convention), the shape is the mean betas.
+The capture keeps the body model's axes (anny: Z up; SMPL: Y up). ``world_up`` (and ``world_front``)
+name the axes of the scans' and fits' world (default: the fits' format's, AMASS and EasyMocap Z up,
+:mod:`avh.body.axes`), and one rotation ``M`` takes that world into the body model's axes, for the scans
+and the fits alike; fits whose body does not stand along that up axis are refused (the upright guard).
+For anny the SMPL fits are retargeted (:func:`avh.body.retarget.body_motion`: poses, global rotation,
+anny's pelvis on SMPL's); its shape starts at anny's default, for ``avh fit`` to estimate. For SMPL the
+fits are copied (AMASS's pelvis-centred rotation turned into EasyMocap's origin convention), the shape is
+the mean betas.
 Each scan is read, checked (it needs a texture), rotated and written as ``scan.obj`` + ``.mtl`` + ``.png``;
 a rerun skips the frames already written, and ``capture.json`` is written last.
 """
@@ -22,22 +24,21 @@ from __future__ import annotations
 import re
 import shutil
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import roma
 import torch
 
 from avh import checks
 from avh.body import BODY_MODELS
-from avh.body.anny import AnnyBody
+from avh.body.axes import AMASS_WORLD, AXES, EASYMOCAP_WORLD, World, declared_world, native_world
+from avh.body.axes import world_rotation as axes_rotation
 from avh.body.base import BodyModel
 from avh.body.fit import FrameFit
 from avh.body.motion import Motion, read_amass, read_easymocap
-from avh.body.retarget import Y_UP_TO_Z_UP, retarget_motion
-from avh.body.smpl import SMPLBody
+from avh.body.retarget import body_motion
 from avh.capture.layout import CAPTURE_FILE, find_scan, frame_name, write_fit, write_shape
 from avh.errors import AvhError
 from avh.geometry.meshio import SCAN_SUFFIXES, load_scan, write_textured_obj
@@ -45,7 +46,6 @@ from avh.parallel import map_frames
 from avh.resume import open_stage
 from avh.storage import atomic_path, write_json
 
-UP_AXES = ("y", "z")
 LAST_NUMBER = re.compile(r"(\d+)\D*$")
 
 
@@ -61,8 +61,11 @@ class ImportConfig:
     """The capture folder to write."""
     body_model: str = "anny"
     """'anny' (the fits retargeted onto it) or 'smpl' (your model files in AVH_SMPL_MODEL, AVH_SMPL_UV)."""
-    world_up: str = "y"
-    """Up axis of the scans' and fits' world."""
+    world_up: str | None = None
+    """Up axis of the scans' and fits' world: x, y, z, -x, -y or -z (default: the fits' format's: AMASS
+    and EasyMocap z)."""
+    world_front: str | None = None
+    """Front axis of that world (default: the format's, or the one that goes with --world-up)."""
     fps: float | None = None
     """Frame rate (default: the AMASS file's, else 25)."""
     person_id: int | None = None
@@ -74,7 +77,8 @@ class ImportConfig:
 
     def __post_init__(self) -> None:
         checks.one_of(self, "body_model", BODY_MODELS)
-        checks.one_of(self, "world_up", UP_AXES)
+        checks.one_of(self, "world_up", AXES)
+        checks.one_of(self, "world_front", AXES)
         checks.finite(self)
         checks.positive(self, "fps")
         checks.at_least(self, 0, "person_id")
@@ -137,44 +141,25 @@ def scan_files(folder: Path) -> dict[int, Path]:
     return {number: find_scan(d) for number, d in _numbered(dirs, "folder").items()}
 
 
-def read_fits(path: Path, fps: float | None, person_id: int | None) -> tuple[Motion, list[int]]:
-    """The SMPL motion of a fits path (module docstring) and each row's frame number."""
+def read_fits(
+    path: Path, fps: float | None, person_id: int | None, up: str | None = None, front: str | None = None
+) -> tuple[Motion, list[int]]:
+    """The SMPL motion of a fits path (module docstring), in the world ``up`` and ``front`` declare, and
+    each row's frame number."""
     if path.suffix.lower() == ".npz":
-        motion = read_amass(path)
+        motion = read_amass(path, declared_world(AMASS_WORLD, up, front))
         if fps is not None:
             motion.fps = fps
         return motion, list(range(motion.n_frames))
-    motion = read_easymocap(path, person_id, 25.0 if fps is None else fps)
+    world = declared_world(EASYMOCAP_WORLD, up, front)
+    motion = read_easymocap(path, person_id, 25.0 if fps is None else fps, world)
     files = sorted(path.glob("*.json")) if path.is_dir() else [path]
     return motion, list(_numbered(files, "fit file"))
 
 
-def world_rotation(world_up: str, body_up: str) -> np.ndarray:
-    """(3, 3) rotation about X taking a ``world_up`` world into a ``body_up`` body model's axes."""
-    if world_up not in UP_AXES:
-        raise AvhError(f"the world's up axis must be one of {', '.join(UP_AXES)}, got {world_up!r}")
-    if world_up == body_up:
-        return np.eye(3)
-    return Y_UP_TO_Z_UP if world_up == "y" else Y_UP_TO_Z_UP.T
-
-
-def body_fits(motion: Motion, body: BodyModel, smpl: BodyModel | None, rotation: np.ndarray) -> Motion:
-    """The motion as fits of ``body`` in the capture's world (``rotation`` applied to the user's world):
-    retargeted for anny (``smpl``, when given, places SMPL's pelvis exactly), origin-centred for SMPL."""
-    if isinstance(body, AnnyBody):
-        motion = retarget_motion(motion, body, smpl)  # world: C · user's world
-        rotation = rotation @ Y_UP_TO_Z_UP.T
-    elif isinstance(body, SMPLBody):
-        motion = motion.to_origin(body)
-    else:
-        raise AvhError(f"SMPL fits can be imported for anny or SMPL bodies, not {body.name!r}")
-    m = torch.as_tensor(rotation, dtype=torch.float64)
-    glob = m @ roma.rotvec_to_rotmat(torch.as_tensor(motion.global_rotation, dtype=torch.float64))
-    return replace(
-        motion,
-        global_rotation=roma.rotmat_to_rotvec(glob).numpy().astype(np.float32),
-        translation=(motion.translation @ rotation.T).astype(np.float32),
-    )
+def world_rotation(world: World, body_up: str) -> np.ndarray:
+    """(3, 3) the rotation taking ``world`` into a ``body_up`` body model's axes."""
+    return axes_rotation(world, native_world(body_up))
 
 
 def convert_scan(task: tuple[Path, Path, np.ndarray]) -> int:
@@ -208,15 +193,17 @@ def _run(config: ImportConfig, body: BodyModel | None, smpl: BodyModel | None) -
     out = Path(config.out)
     body = body or load_body(config.body_model)
     scans = scan_files(Path(config.scans))
-    motion, numbers = read_fits(Path(config.fits), config.fps, config.person_id)
+    motion, numbers = read_fits(
+        Path(config.fits), config.fps, config.person_id, config.world_up, config.world_front
+    )
     frames = sorted(set(scans) & set(numbers))
     if not frames:
         raise AvhError(
             f"{config.scans} (frames {min(scans)}–{max(scans)}) and {config.fits} (frames "
             f"{min(numbers)}–{max(numbers)}) have no frame number in common"
         )
-    rotation = world_rotation(config.world_up, body.up_axis)
-    fits = body_fits(motion, body, smpl, rotation)
+    rotation = world_rotation(motion.world, body.up_axis)
+    fits = body_motion(motion, body, smpl)  # the upright guard, then the body's axes
     row = {n: i for i, n in enumerate(numbers)}
     for f in frames:
         i = row[f]
@@ -241,7 +228,7 @@ def _run(config: ImportConfig, body: BodyModel | None, smpl: BodyModel | None) -
         scans=str(Path(config.scans).resolve()),
         fits=str(Path(config.fits).resolve()),
         body_model=body.name,
-        world_up=config.world_up,
+        world_up=motion.world.up,
         world_to_capture=np.round(rotation, 6).tolist(),
         frames=frames,
         scans_without_fit=sorted(set(scans) - set(numbers)),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import cast
 
@@ -25,7 +25,7 @@ from avh import checks
 from avh.body import load_body
 from avh.body.anny import AnnyBody
 from avh.body.fit import FrameFit
-from avh.body.motion import Motion, read_motion, write_easymocap
+from avh.body.motion import Motion, MotionOptions, read_motion, write_easymocap
 from avh.capture.layout import (
     CAPTURE_FILE,
     FORMAT,
@@ -68,7 +68,9 @@ class SynthConfig:
     seed: int = 0
     """Seed of everything random: motion, remeshing, holes, noise, broken frames, fit errors."""
     motion: Path | None = None
-    """An SMPL motion (AMASS .npz or EasyMocap JSON) to retarget instead of the built-in actions."""
+    """A motion (AMASS .npz, EasyMocap JSON or BVH) to retarget instead of the built-in actions."""
+    motion_options: MotionOptions = field(default_factory=MotionOptions)
+    """How the motion is read: its world's axes, EasyMocap's person, a BVH joint map."""
     gt_res: int = 512
     """Resolution of the ground-truth maps."""
     atlas_res: int = 2048
@@ -104,6 +106,9 @@ class SynthConfig:
         values = asdict(self)
         del values["out"], values["contact_sheet"], values["parallel"], values["force"]
         values["motion"] = None if self.motion is None else str(self.motion)
+        options = {k: None if v is None else str(v) for k, v in values.pop("motion_options").items()}
+        if self.motion is not None and any(v is not None for v in options.values()):
+            values["motion_options"] = options
         return values
 
 
@@ -171,9 +176,9 @@ def plan_capture(body: AnnyBody, performer: Performer, config: SynthConfig, smpl
 def _motion_from_file(body: AnnyBody, smpl: Motion, name: str, frames: int) -> SynthMotion:
     """An SMPL motion (of the file ``name``) retargeted onto anny and resampled (nearest frame) to 25
     fps."""
-    from avh.body.retarget import retarget_motion
+    from avh.body.retarget import body_motion
 
-    motion = retarget_motion(smpl, body)
+    motion = body_motion(smpl, body)
     available = int(np.floor((motion.n_frames - 1) * FPS / motion.fps)) + 1
     n = min(frames, available)
     index = np.minimum(np.round(np.arange(n) * motion.fps / FPS).astype(int), motion.n_frames - 1)
@@ -214,7 +219,8 @@ OWNED = ("capture.json", "scans", "fits", "ground_truth", "contact_sheet.png")
 
 def run(config: SynthConfig) -> SynthResult:
     """Write (or resume) the synthetic capture of ``config``."""
-    smpl = None if config.motion is None else read_motion(config.motion)  # a bad file fails at once
+    body = cast(AnnyBody, load_body("anny")) if config.motion is not None else None
+    smpl = None if config.motion is None else read_motion(config.motion, config.motion_options, body)
     with open_stage(config.out, "capture synth", config.settings(), config.force, OWNED):
         return _run(config, smpl)
 
