@@ -171,6 +171,8 @@ def test_read_motion_dispatch_and_errors(tmp_path):
     assert read_motion(tmp_path / "mocap").rotation_center == "origin"
     assert read_motion(tmp_path / "mocap" / "000001.json").n_frames == 1
     with pytest.raises(AvhError, match="not a motion"):
+        read_motion(tmp_path / "walk.fbx")
+    with pytest.raises(AvhError, match="walk.bvh: motion file not found"):
         read_motion(tmp_path / "walk.bvh")
     with pytest.raises(AvhError, match="missing.npz: motion file not found"):
         read_motion(tmp_path / "missing.npz")
@@ -222,3 +224,44 @@ def test_motion_validates_its_fields():
         Motion(**{**base, "global_rotation": np.zeros((4, 3))})
     with pytest.raises(AvhError, match="frame rate"):
         Motion(**{**base, "fps": "fast"})
+
+
+@pytest.mark.parametrize(
+    ("width", "root", "body_joints"),
+    [(72, True, 23), (69, False, 23), (66, True, 21), (63, False, 21), (78, True, 21), (87, True, 21)],
+)
+def test_easymocap_poses_of_every_smpl_family_model(tmp_path, width, root, body_joints):
+    """EasyMocap writes SMPL as 72 (root zeros) or 69 values (no root: use_root_rot=False), SMPL-H/X
+    bodies as 66/63 with the hands in handl/handr and the face in expression, the older smplmodel's
+    SMPL-H/X as 78/87 (66 + hand PCA (+ jaw, eyes))."""
+    rng = np.random.default_rng(width)
+    body = rng.normal(0, 0.3, (body_joints, 3))
+    poses = np.concatenate(
+        [np.zeros(3 * root), body.reshape(-1), rng.normal(size=width - 3 * root - body.size)]
+    )
+    person = {
+        "id": 2,
+        "Rh": [[0.1, 0.2, 0.3]],
+        "Th": [[1.0, 0.0, 0.5]],
+        "poses": [poses.tolist()],
+        "shapes": [[0.5] * 10],
+    }
+    if width in (66, 63):
+        person |= {"handl": [[0.1] * 6], "handr": [[0.2] * 6], "expression": [[0.0] * 10]}
+    (tmp_path / "000003.json").write_text(json.dumps([person]))
+    motion = read_easymocap(tmp_path)
+    np.testing.assert_allclose(motion.poses[0, :body_joints], body, atol=1e-6)
+    assert (motion.poses[0, body_joints:] == 0).all()  # SMPL-H/X have no SMPL hand joints 22, 23
+    np.testing.assert_allclose(motion.global_rotation[0], [0.1, 0.2, 0.3], atol=1e-7)
+    assert motion.betas is not None and motion.rotation_center == "origin"
+
+
+def test_easymocap_refuses_keypoints_and_other_widths(tmp_path):
+    keypoints = [{"id": 0, "keypoints3d": np.zeros((25, 4)).tolist()}]
+    (tmp_path / "000000.json").write_text(json.dumps(keypoints))
+    with pytest.raises(AvhError, match=r"000000.json: EasyMocap keypoints3d output .* SMPL fitting output"):
+        read_easymocap(tmp_path)
+    person = {"id": 0, "Rh": [[0, 0, 0]], "Th": [[0, 0, 0]], "poses": [[0.0] * 70]}
+    (tmp_path / "000000.json").write_text(json.dumps([person]))
+    with pytest.raises(AvhError, match=r"'poses' must have shape \(1, 72\) or \(1, 69\)"):
+        read_easymocap(tmp_path)

@@ -478,6 +478,7 @@ def _leg(positions: np.ndarray, index) -> float:
 
 def read_bvh_motion(path: str | os.PathLike, body: BodyModel | None, options: MotionOptions) -> Motion:
     """A BVH file as the SMPL motion for ``body`` (:func:`bvh_motion`), in the world ``options`` declare."""
+    clip = read_bvh(path)
     if body is None:
         raise AvhError(f"{path}: a BVH motion is retargeted for a body model; none was given")
-    return bvh_motion(read_bvh(path), body, options.joint_map, options.world(BVH_WORLD))
+    return bvh_motion(clip, body, options.joint_map, options.world(BVH_WORLD))
