@@ -159,6 +159,8 @@ def _hierarchy(
                 i += 3  # "Site", "{"
             elif token == "OFFSET":
                 xyz = [_number(t, path) for t in tokens[i + 1 : i + 4]]
+                if len(xyz) != 3:
+                    raise IndexError
                 if stack[-1] >= 0:
                     offsets[stack[-1]] = xyz
                 i += 4
@@ -294,7 +296,7 @@ REQUIRED = (
 )
 """The SMPL joints a file must give (a body stands and moves its limbs); the others may be missing."""
 BONE_CHILD = {
-    "pelvis": ("spine1", "spine2", "spine3", "neck"),
+    "pelvis": ("neck",),
     "spine1": ("spine2", "spine3", "neck"),
     "spine2": ("spine3", "neck"),
     "spine3": ("neck",),
