@@ -108,15 +108,15 @@ def _command(path: str, root: typer.Typer = app):
 @pytest.mark.parametrize(
     "command, configs",
     [
-        ("capture synth", ["SynthConfig"]),
+        ("capture synth", ["SynthConfig", "MotionOptions"]),
         ("capture import", ["ImportConfig"]),
         ("fit", ["FitStageConfig", "FitConfig"]),
         ("bake", ["BakeStageConfig", "BakeConfig", "SelectConfig"]),
         ("select", ["SelectStageConfig", "SelectConfig"]),
         ("train", ["TrainStageConfig", "ModelConfig", "TrainConfig"]),
         ("evaluate", ["EvaluateConfig"]),
-        ("animate", ["AnimateConfig"]),
-        ("export-avatar", ["PackageConfig"]),
+        ("animate", ["AnimateConfig", "MotionOptions"]),
+        ("export-avatar", ["PackageConfig", "MotionOptions"]),
         ("export-onnx", ["ExportConfig"]),
         ("report", ["ReportConfig"]),
         ("demo", ["DemoConfig"]),

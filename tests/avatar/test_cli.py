@@ -127,15 +127,16 @@ def test_error_is_one_line(tmp_path, anny_run, monkeypatch, capsys):
 
 def test_an_smpl_motion_drives_the_avatar(tmp_path, anny_run, anny_body):
     from avh.avatar.animate import motion_fits
-    from avh.body.motion import Motion, read_motion, write_easymocap
+    from avh.body.motion import Motion, MotionOptions, read_motion, write_easymocap
     from avh.body.retarget import retarget_motion
 
+    y_up = MotionOptions(world_up="y")  # SMPL's own axes; EasyMocap's default world is Z up
     poses = np.zeros((5, 23, 3))
     poses[:, 17, 2] = np.linspace(0.0, 1.2, 5)  # the left elbow bends
     motion = Motion(poses, np.zeros((5, 3)), np.tile([0.1, 0.9, 0.0], (5, 1)), None, 30.0, "origin")
     write_easymocap(tmp_path / "mocap", motion)
-    fits = motion_fits(read_motion(tmp_path / "mocap"), anny_body, every=2, limit=2)
-    expected = retarget_motion(read_motion(tmp_path / "mocap"), anny_body)
+    fits = motion_fits(read_motion(tmp_path / "mocap", y_up), anny_body, every=2, limit=2)
+    expected = retarget_motion(read_motion(tmp_path / "mocap", y_up), anny_body)
     assert list(fits) == ["000000", "000002"]
     for name, fit in fits.items():
         f = int(name)
@@ -143,11 +144,22 @@ def test_an_smpl_motion_drives_the_avatar(tmp_path, anny_run, anny_body):
         np.testing.assert_allclose(fit.translation, expected.translation[f])
     assert not np.allclose(fits["000000"].pose, 0.0)  # SMPL's T-pose is not anny's A-pose rest
     with pytest.raises(AvhError, match="at least 1"):
-        motion_fits(read_motion(tmp_path / "mocap"), anny_body, every=0)
+        motion_fits(read_motion(tmp_path / "mocap", y_up), anny_body, every=0)
 
     out = tmp_path / "out"
     printed = _avh(
-        "animate", anny_run, "--motion", tmp_path / "mocap", "--every", 2, "--out", out, "--video", "mp4"
+        "animate",
+        anny_run,
+        "--motion",
+        tmp_path / "mocap",
+        "--world-up",
+        "y",
+        "--every",
+        2,
+        "--out",
+        out,
+        "--video",
+        "mp4",
     )
     assert "3 avatars" in printed
     assert json.loads((out / "animate.json").read_text())["config"]["fps"] == 15.0  # 30 fps, every 2nd

@@ -156,7 +156,7 @@ def test_frame_recipe_places_the_displaced_avatar(package, anny_body, skin_verte
 def test_a_clip_from_fits_or_an_smpl_motion_goes_into_motion_json(tmp_path, anny_run, anny_body):
     from avh.avatar.animate import motion_fits
     from avh.body.fit import FrameFit
-    from avh.body.motion import Motion, read_motion, write_easymocap
+    from avh.body.motion import Motion, MotionOptions, read_motion, write_easymocap
     from avh.capture.layout import write_fit
 
     fits = tmp_path / "capture" / "fits"
@@ -184,12 +184,13 @@ def test_a_clip_from_fits_or_an_smpl_motion_goes_into_motion_json(tmp_path, anny
 
     poses = np.zeros((4, 23, 3))
     poses[:, 17, 2] = np.linspace(0.0, 1.2, 4)
+    y_up = MotionOptions(world_up="y")  # SMPL's own axes; EasyMocap's default world is Z up
     write_easymocap(tmp_path / "mocap", Motion(poses, np.zeros((4, 3)), np.zeros((4, 3)), None, 30, "origin"))
     spec = run(
-        PackageConfig(anny_run, tmp_path / "p", motion=tmp_path / "mocap", fps=50)
+        PackageConfig(anny_run, tmp_path / "p", motion=tmp_path / "mocap", fps=50, motion_options=y_up)
     ).spec  # EasyMocap has none
     clip = json.loads((tmp_path / "p" / "motion.json").read_text())
-    expected = motion_fits(read_motion(tmp_path / "mocap"), anny_body)
+    expected = motion_fits(read_motion(tmp_path / "mocap", y_up), anny_body)
     assert (spec["motion"]["fps"], clip["frames"]) == (50, 4)
     np.testing.assert_allclose(clip["pose"][3], expected["000003"].pose, atol=1e-6)  # retargeted onto anny
     run(PackageConfig(anny_run, tmp_path / "p"))  # no clip now: no stale motion.json

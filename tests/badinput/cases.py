@@ -90,7 +90,7 @@ IMPORT = _options(
         ("--fps", "0"),
         ("--fps", "-25"),
         ("--fps", "nan"),
-        ("--world-up", "x"),
+        ("--world-up", "up"),
         ("--body-model", "mano"),
         ("--person-id", "-1"),
         ("--workers", "0"),
@@ -632,6 +632,9 @@ ANIMATE = _options(
         ("--fps", "nan"),
         ("--preview-height", "0"),
         ("--batch-size", "0"),
+        ("--world-up", "up"),
+        ("--world-front", "forward"),
+        ("--person-id", "-1"),
     ],
 ) + [
     ("animate-nothing", "animate {run} --out {out}/a", ("--poses", "--motion"), None),
@@ -684,6 +687,35 @@ ANIMATE = _options(
         "animate {run} --motion {v}/m.npz --out {out}/a",
         ("m.npz",),
         folder_of({"m.npz": "PK"}),
+    ),
+    (
+        "animate-motion-bvh-garbage",
+        "animate {run} --motion {v}/walk.bvh --out {out}/a",
+        ("walk.bvh", "not a BVH file"),
+        folder_of({"walk.bvh": "HIERARCHY\nROOT"}),
+    ),
+    (
+        "animate-motion-bvh-no-names",
+        "animate {run} --motion {v}/walk.bvh --out {out}/a",
+        ("walk.bvh", "--joint-map"),
+        folder_of(
+            {
+                "walk.bvh": "HIERARCHY\nROOT a\n{ OFFSET 0 0 0 CHANNELS 3 Xposition Yposition Zposition }\n"
+                "MOTION\nFrames: 1\nFrame Time: 0.04\n0 0 0\n"
+            }
+        ),
+    ),
+    (
+        "animate-motion-keypoints",
+        "animate {run} --motion {v} --out {out}/a",
+        ("000000.json", "keypoints3d"),
+        folder_of({"000000.json": '[{"id": 0, "keypoints3d": [[0, 0, 0, 1]]}]'}),
+    ),
+    (
+        "animate-motion-wrong-up",
+        "animate {run} --motion {capture}/fits/easymocap --world-up y --out {out}/a",
+        ("easymocap", "looks z-up", "--world-up z"),
+        None,
     ),
     ("animate-out-file", f"animate {{run}} {POSES} --out {{file}}", ("{file}", "is a file"), None),
     ("animate-out-readonly", f"animate {{run}} {POSES} --out {{ro}}/a", ("{ro}", "read-only"), None),

@@ -89,7 +89,9 @@ def test_smpl_import_keeps_the_fits_that_reproduce_the_scans(smpl, tmp_path):
     body, _ = smpl
     motion = _motion()
     scans, fits, _ = _user_capture(tmp_path / "user", body, motion, extra_scan=True)
-    summary = import_capture(ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl"), body=body)
+    summary = import_capture(
+        ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl", world_up="y"), body=body
+    )
     assert summary.frames == FRAMES and summary.scans_without_fit == [99]
     capture = read_capture(tmp_path / "cap")
     assert capture.frames == FRAMES and capture.body_model == "smpl" and capture.fps == 25.0
@@ -112,7 +114,9 @@ def test_anny_import_turns_the_world_z_up_and_puts_anny_on_the_smpl_pelvis(smpl,
     body, _ = smpl
     motion = _motion()
     scans, fits, posed = _user_capture(tmp_path / "user", body, motion)
-    import_capture(ImportConfig(scans, fits, tmp_path / "cap", workers=2), body=anny_body, smpl=body)
+    import_capture(
+        ImportConfig(scans, fits, tmp_path / "cap", world_up="y", workers=2), body=anny_body, smpl=body
+    )
     capture = read_capture(tmp_path / "cap")
     assert capture.body_model == "anny"
     np.testing.assert_allclose(capture.shape, anny_body.default_shape().numpy())
@@ -132,7 +136,7 @@ def test_a_z_up_world_gives_the_same_capture(smpl, anny_body, tmp_path):
     body, _ = smpl
     y_scans, y_fits, _ = _user_capture(tmp_path / "y", body, _motion())
     z_scans, z_fits, _ = _user_capture(tmp_path / "z", body, _motion(Y_UP_TO_Z_UP))  # the same, turned Z up
-    import_capture(ImportConfig(y_scans, y_fits, tmp_path / "cy"), body=anny_body, smpl=body)
+    import_capture(ImportConfig(y_scans, y_fits, tmp_path / "cy", world_up="y"), body=anny_body, smpl=body)
     import_capture(ImportConfig(z_scans, z_fits, tmp_path / "cz", world_up="z"), body=anny_body, smpl=body)
     y, z = read_capture(tmp_path / "cy"), read_capture(tmp_path / "cz")
     for frame in FRAMES:
@@ -146,7 +150,7 @@ def test_a_z_up_world_gives_the_same_capture(smpl, anny_body, tmp_path):
 def test_a_rerun_converts_nothing_again(smpl, anny_body, tmp_path):
     body, _ = smpl
     scans, fits, _ = _user_capture(tmp_path / "user", body, _motion())
-    config = ImportConfig(scans, fits, tmp_path / "cap")
+    config = ImportConfig(scans, fits, tmp_path / "cap", world_up="y")
     assert import_capture(config, body=anny_body).converted == 3
     stamp = (tmp_path / "cap" / "scans" / "000011" / "scan.obj").stat().st_mtime_ns
     assert import_capture(config, body=anny_body).converted == 0
@@ -160,18 +164,20 @@ def test_bad_input_names_the_file(smpl, anny_body, tmp_path):
     for name in ("000011.json", "000013.json"):
         (fits / name).unlink()
     with pytest.raises(AvhError, match="no frame number in common"):
-        import_capture(ImportConfig(scans, fits, tmp_path / "a"), body=anny_body)
+        import_capture(ImportConfig(scans, fits, tmp_path / "a", world_up="y"), body=anny_body)
     (scans / "take_0010.obj").write_text((scans / "take_0010.obj").read_text().replace("mtllib", "# mtllib"))
     (tmp_path / "fits").mkdir()
     write_easymocap(tmp_path / "fits", _motion())[0].rename(tmp_path / "fits" / "000010.json")
     with pytest.raises(AvhError, match=r"take_0010.obj: the scan has no texture"):
-        import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "b"), body=anny_body)
+        import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "b", world_up="y"), body=anny_body)
     assert not (tmp_path / "b" / "capture.json").exists()  # an import that failed is no capture
-    with pytest.raises(AvhError, match="world_up: must be one of y, z"):
-        import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "c", world_up="x"), body=anny_body)
+    with pytest.raises(AvhError, match="world_up: must be one of x, y, z, -x, -y, -z"):
+        import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "c", world_up="up"), body=anny_body)
+    with pytest.raises(AvhError, match=r"fits: .* looks y-up; give --world-up y"):  # EasyMocap: Z up
+        import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "c"), body=anny_body)
     (scans / "take_10.ply").write_text("")
     with pytest.raises(AvhError, match="frame 10 again"):
-        import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "d"), body=anny_body)
+        import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "d", world_up="y"), body=anny_body)
 
 
 def test_cli_imports_for_smpl_with_the_users_model_files(smpl, tmp_path, monkeypatch):
@@ -191,6 +197,8 @@ def test_cli_imports_for_smpl_with_the_users_model_files(smpl, tmp_path, monkeyp
         "smpl",
         "--fps",
         "50",
+        "--world-up",
+        "y",
     ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output

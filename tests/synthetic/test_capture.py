@@ -137,7 +137,7 @@ def test_contact_sheet(tiny_capture):
 
 
 def test_motion_file_is_retargeted(tmp_path, anny_body):
-    from avh.body.motion import Motion, read_motion, write_easymocap
+    from avh.body.motion import Motion, MotionOptions, read_motion, write_easymocap
     from avh.body.retarget import retarget_motion
 
     poses = np.zeros((8, 23, 3), dtype=np.float32)
@@ -147,9 +147,12 @@ def test_motion_file_is_retargeted(tmp_path, anny_body):
     )
     out = tmp_path / "capture"
     small = dict(gt_res=32, atlas_res=256, triangles=8000, segment_length=3, subdivision=1)
-    config = SynthConfig(out, 3, motion=tmp_path / "motion", parallel=False, contact_sheet=False, **small)
+    y_up = MotionOptions(world_up="y")  # SMPL's own axes; EasyMocap's default world is Z up
+    config = SynthConfig(
+        out, 3, motion=tmp_path / "motion", motion_options=y_up, parallel=False, contact_sheet=False, **small
+    )
     run(config)
-    expected = retarget_motion(read_motion(tmp_path / "motion"), anny_body)
+    expected = retarget_motion(read_motion(tmp_path / "motion", y_up), anny_body)
     capture = read_capture(out)
     assert capture.frames == [0, 1, 2]
     for f, source in zip(capture.frames, [0, 1, 2], strict=True):  # 30 fps → 25 fps, nearest frames
