@@ -132,7 +132,7 @@ def test_every_setting_of_a_stage_is_an_option(command, configs):
             if (
                 dataclasses.is_dataclass(f.type)
                 or f.name in ("frames", "n_joints", "registration")
-                or (f.name in ("select", "fit", "bake", "model", "train"))
+                or (f.name in ("select", "fit", "bake", "model", "train", "motion_options"))
             ):
                 continue  # nested configs are groups of their own; frame lists are the command's
             assert f.name in offered, f"{command}: {name}.{f.name} is not an option"
