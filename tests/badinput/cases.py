@@ -8,6 +8,7 @@ line: the option, file or folder at fault, and what is wrong.
 """
 
 import io
+import json
 import os
 import pickle
 
@@ -712,10 +713,16 @@ ANIMATE = _options(
         folder_of({"000000.json": '[{"id": 0, "keypoints3d": [[0, 0, 0, 1]]}]'}),
     ),
     (
-        "animate-motion-wrong-up",
-        "animate {run} --motion {capture}/fits/easymocap --world-up y --out {out}/a",
-        ("easymocap", "looks z-up", "--world-up z"),
-        None,
+        "animate-motion-wrong-up",  # an SMPL body standing along Y, read in EasyMocap's Z-up world
+        "animate {run} --motion {v} --out {out}/a",
+        ("{v}", "looks y-up", "--world-up y"),
+        folder_of(
+            {
+                "000000.json": json.dumps(
+                    [{"id": 0, "Rh": [[0, 0, 0]], "Th": [[0, 0.9, 0]], "poses": [[0] * 72]}]
+                )
+            }
+        ),
     ),
     ("animate-out-file", f"animate {{run}} {POSES} --out {{file}}", ("{file}", "is a file"), None),
     ("animate-out-readonly", f"animate {{run}} {POSES} --out {{ro}}/a", ("{ro}", "read-only"), None),
