@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from avh.body import load_body
+from avh.body.motion import MotionOptions
 from avh.body.retarget import Y_UP_TO_Z_UP
 from avh.body.smpl import SMPL_JOINT_NAMES
 from avh.capture import ingest
@@ -98,6 +99,7 @@ def main() -> None:
             out=out / "synth",
             frames=args.frames,
             motion=out / "motion.npz",
+            motion_options=MotionOptions(world_up="y"),  # an SMPL-native (Y-up) .npz, not AMASS's Z up
             gt_res=args.gt_res,
             atlas_res=args.atlas_res,
             triangles=args.triangles,
@@ -109,7 +111,7 @@ def main() -> None:
     user_scans(out / "synth", out / "user_scans")
     clock = time.perf_counter()
     config = ingest.ImportConfig(
-        out / "user_scans", out / "motion.npz", out / "imported", workers=args.workers
+        out / "user_scans", out / "motion.npz", out / "imported", world_up="y", workers=args.workers
     )
     summary = ingest.run(config, body=body)
     import_seconds = time.perf_counter() - clock

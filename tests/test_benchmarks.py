@@ -213,6 +213,11 @@ def test_import_roundtrip(tmp_path):
     assert reference["vertex_error_mean_mm_after"] < reference["vertex_error_mean_mm_before"]
 
 
+def test_bvh_read():
+    [result] = json_documents(bench("bvh_read.py", "--frames", "20", "--repeat", "1"))
+    assert result["frames"] == 20 and 0 < result["read_s"] <= result["read_and_retarget_s"]
+
+
 def test_train_synthetic(tiny_capture, tmp_path):
     """The true fits (refining on demand is fit_synthetic's), the mean base, one epoch at 32²."""
     args = ["--capture", tiny_capture[0], "--out", tmp_path, "--fits", "true", "--train", 2, "--val", 1]
