@@ -231,6 +231,14 @@ FIT = (
     + _capture_cases("fit", "fit {v} --out {out}/f --frames 0")
     + [
         ("fit-no-capture", "fit {out}/none --out {out}/f", ("none", "not found"), None),
+        (
+            "fit-capture-lying-down",  # every fit turned −90° about X: the body along +Y, not anny's +Z
+            "fit {v} --out {out}/f --frames 0",
+            ("{v}/fits", "looks y-up", "--world-up y"),
+            variant(
+                "capture", {f"fits/{f:06d}.json": put("global_rotation", [-1.5708, 0, 0]) for f in range(6)}
+            ),
+        ),
         ("fit-unknown-frame", "fit {capture} --out {out}/f --frames 99", ("99",), None),
         (
             "fit-into-its-fits",

@@ -56,6 +56,18 @@ def write_bvh(path, names, parents, offsets, rotations, root_positions, frame_ti
     Path(path).write_text("\n".join(lines) + "\n")
 
 
+@pytest.mark.parametrize(
+    ("a", "b"), [([1, 0, 0], [0, 0, 2]), ([0, 1, 0], [0, 1, 0]), ([0, 0, 1], [0, 0, -3])]
+)
+def test_rotation_between_turns_a_onto_b(a, b):
+    from avh.body.skeleton import rotation_between
+
+    r = rotation_between(np.array(a, float), np.array(b, float))
+    np.testing.assert_allclose(r @ a / np.linalg.norm(a), np.array(b) / np.linalg.norm(b), atol=1e-12)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert np.isclose(np.linalg.det(r), 1.0)
+
+
 def test_euler_channels_multiply_in_their_written_order(tmp_path):
     for order, expected in (("Zrotation Xrotation", [1, 0, 0]), ("Xrotation Zrotation", [0, -1, 0])):
         text = f"""HIERARCHY

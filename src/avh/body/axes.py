@@ -93,13 +93,16 @@ def looks_up(feet_to_head: np.ndarray) -> str:
     return ("-" if mean[axis] < 0 else "") + "xyz"[axis]
 
 
-def check_upright(feet_to_head: np.ndarray, world: World, source: Path | str | None, option: str) -> None:
+def check_upright(
+    feet_to_head: np.ndarray, world: World, source: Path | str | None, hint: str = "give --world-up {axis}"
+) -> None:
     """Refuse a motion whose body, over the sequence, does not stand along ``world.up``: (T, 3)
-    feet-to-head directions in the motion's world coordinates; ``option`` names the setting to change."""
+    feet-to-head directions in the motion's world coordinates; ``hint`` says what to change (``{axis}``:
+    the axis the data looks like)."""
     seen = looks_up(np.asarray(feet_to_head, dtype=np.float64))
     if seen != world.up:
         where = f"{source}: " if source is not None else ""
         raise AvhError(
             f"{where}the body's feet-to-head direction is {seen}, but the motion's world is read as "
-            f"{world.up} up: the data looks {seen}-up; give {option} {seen}"
+            f"{world.up} up: the data looks {seen}-up; {hint.format(axis=seen)}"
         )

@@ -42,7 +42,7 @@ from scipy.spatial.transform import Rotation
 from avh.body.axes import BVH_WORLD, World, axis_vector
 from avh.body.base import BodyModel
 from avh.body.motion import Motion, MotionOptions
-from avh.body.skeleton import forward_kinematics
+from avh.body.skeleton import forward_kinematics, rotation_between
 from avh.body.smpl import SMPL_JOINT_NAMES as SMPL_JOINTS
 from avh.body.smpl import SMPL_PARENTS, SMPLBody
 from avh.errors import AvhError
@@ -344,20 +344,6 @@ def joint_map(clip: BvhClip, user_map: Path | None = None) -> dict[str, int]:
     return found
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking direction ``a`` to ``b`` (a half turn about a perpendicular axis when
-    they are opposite)."""
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    sin, cos = float(np.linalg.norm(axis)), float(a @ b)
-    if sin < 1e-9:
-        if cos > 0:
-            return np.eye(3)
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        sin = float(np.linalg.norm(axis))
-    return Rotation.from_rotvec(axis / sin * np.arctan2(sin, cos)).as_matrix()
-
-
 def _frame(up: np.ndarray, left: np.ndarray) -> np.ndarray:
     """(3, 3) an orthonormal frame, columns left, up, and their cross product, from two directions."""
     up = up / np.linalg.norm(up)
@@ -391,7 +377,7 @@ def rest_alignment(found: dict[str, int], source: np.ndarray, target: np.ndarray
         if ours is None or theirs is None:
             offsets[k] = offsets[SMPL_PARENTS[k]]
         else:
-            offsets[k] = pelvis @ _rotation_between(ours, theirs)
+            offsets[k] = pelvis @ rotation_between(ours, theirs)
     return offsets
 
 

@@ -32,7 +32,7 @@ from avh.body.anny import SMPL_TO_ANNY, AnnyBody
 from avh.body.axes import ANNY_WORLD, SMPL_WORLD, check_upright, world_rotation
 from avh.body.base import BodyModel
 from avh.body.motion import Motion
-from avh.body.skeleton import forward_kinematics, relative_offsets
+from avh.body.skeleton import forward_kinematics, relative_offsets, rotation_between
 from avh.body.smpl import SMPL_JOINT_NAMES as SMPL_JOINTS
 from avh.body.smpl import SMPL_PARENTS, SMPLBody
 from avh.errors import AvhError
@@ -62,7 +62,7 @@ def rest_offsets(body: AnnyBody) -> np.ndarray:
         for joint, (start, end) in _ARM_CHAINS.items():
             direction = heads[f"{end}_{suffix}"] - heads[f"{start}_{suffix}"]
             target = np.array([sign, 0.0, 0.0])
-            offsets[SMPL_JOINTS.index(f"{side}_{joint}")] = _rotation_between(direction, target)
+            offsets[SMPL_JOINTS.index(f"{side}_{joint}")] = rotation_between(direction, target)
     return offsets
 
 
@@ -142,11 +142,22 @@ def feet_to_head(motion: Motion, rest_joints: np.ndarray) -> np.ndarray:
     return head - ankles
 
 
-def check_motion_upright(motion: Motion, body: BodyModel, option: str = "--world-up") -> None:
+def check_motion_upright(motion: Motion, body: BodyModel) -> None:
     """The upright guard (:func:`avh.body.axes.check_upright`) for an SMPL motion, on ``body``'s rest
     skeleton as SMPL's (:func:`smpl_rest_joints`)."""
     rest = smpl_rest_joints(body, motion.betas_for(body.shape_dim) if isinstance(body, SMPLBody) else None)
-    check_upright(feet_to_head(motion, rest), motion.world, motion.source, option)
+    check_upright(feet_to_head(motion, rest), motion.world, motion.source)
+
+
+def check_fits_upright(fits: Motion, body: BodyModel, hint: str) -> None:
+    """The upright guard for fits of ``body`` itself (its own poses, in its own axes: ``fits.world``):
+    its rest joints (anny's ``local-ref`` poses chain as SMPL's do) posed by the fits."""
+    if isinstance(body, AnnyBody):
+        heads = body.rest_bone_heads()
+        rest = np.stack([heads[SMPL_TO_ANNY[name][0]] for name in SMPL_JOINTS]).astype(np.float64)
+    else:
+        rest = smpl_rest_joints(body)
+    check_upright(feet_to_head(fits, rest), fits.world, fits.source, hint)
 
 
 def body_motion(motion: Motion, body: BodyModel, smpl: BodyModel | None = None) -> Motion:
@@ -177,14 +188,3 @@ def _smpl_rest_pelvis(motion: Motion, smpl: BodyModel | None) -> np.ndarray:
     betas = torch.as_tensor(motion.betas_for(smpl.shape_dim))
     joints = smpl.forward(torch.zeros(1, len(smpl.pose_joints), 3), betas).joints
     return joints[0, 0].detach().double().numpy()
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking direction ``a`` to direction ``b``."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    sin, cos = np.linalg.norm(axis), float(np.dot(a, b))
-    if sin < 1e-12:
-        return np.eye(3)  # parallel; the antiparallel case does not occur for anny's arms
-    return roma.rotvec_to_rotmat(torch.as_tensor(axis / sin * np.arctan2(sin, cos))).numpy()

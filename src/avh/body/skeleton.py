@@ -1,10 +1,12 @@
-"""Forward kinematics of a joint tree in numpy, batched over frames (BVH files, the upright guard)."""
+"""Joint trees in numpy: forward kinematics batched over frames (BVH files, the upright guard) and the
+smallest rotation between two bone directions (rest-pose alignment)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
 def forward_kinematics(
@@ -39,3 +41,17 @@ def relative_offsets(positions: np.ndarray, parents: Sequence[int] | np.ndarray)
         if parent >= 0:
             offsets[joint] = positions[joint] - positions[parent]
     return offsets
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction ``a`` to ``b`` (a half turn about a perpendicular axis when
+    they are opposite)."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    sin, cos = float(np.linalg.norm(axis)), float(a @ b)
+    if sin < 1e-9:
+        if cos > 0:
+            return np.eye(3)
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.pi).as_matrix()
+    return Rotation.from_rotvec(axis / sin * np.arctan2(sin, cos)).as_matrix()

@@ -37,7 +37,10 @@ import torch
 
 from avh import checks
 from avh.body import BodyModel, load_body
+from avh.body.axes import native_world
 from avh.body.fit import FrameFit, posed_world
+from avh.body.motion import Motion
+from avh.body.retarget import check_fits_upright
 from avh.capture.layout import (
     Capture,
     fit_record,
@@ -338,6 +341,7 @@ def run(config: FitStageConfig) -> FitResult:
         raise AvhError("no frames to refine")
     if out.resolve() == (capture.root / "fits").resolve():
         raise AvhError(f"{out}: is the capture's own fits folder; write the refined fits elsewhere")
+    check_capture_upright(capture, fitter.body)
     settings = fit_settings(capture.root, config.fit)
     with open_stage(out, "fit", settings, config.force, OWNED), one_thread():
         return _run(config, fitter, chosen)
@@ -368,6 +372,23 @@ def _run(config: FitStageConfig, fitter: Fitter, chosen: list[int]) -> FitResult
     )
     write_json(out / "fit.json", asdict(result))
     return result
+
+
+def check_capture_upright(capture: Capture, body: BodyModel) -> None:
+    """Refuse a capture whose provided fits do not stand along the body model's up axis (the capture
+    folder keeps the body's axes; ``avh capture import --world-up`` turns a studio's world into them)."""
+    fits = [capture.fits[f] for f in capture.frames]
+    motion = Motion(
+        poses=np.stack([f.pose for f in fits]),
+        global_rotation=np.stack([f.global_rotation for f in fits]),
+        translation=np.stack([f.translation for f in fits]),
+        betas=None,
+        fps=capture.fps,
+        rotation_center="origin",
+        source=capture.root / "fits",
+        world=native_world(body.up_axis),
+    )
+    check_fits_upright(motion, body, "import the capture again with avh capture import --world-up {axis}")
 
 
 def truth_means(records: Iterable[dict[str, Any]]) -> dict[str, float]:
