@@ -66,3 +66,10 @@ def test_a_real_motion_animates_a_standing_avatar(name, tmp_path, anny_run, anny
         assert abs(vertices[:, 1].min() - floor) < 0.05
     if name != "amass":
         assert abs(floor) < 0.05  # a BVH is grounded: its first frame stands on y = 0
+
+
+def test_a_bvh_clip_goes_into_an_avatar_package(tmp_path, anny_run):
+    from avh.avatar.package import PackageConfig, run
+
+    result = run(PackageConfig(anny_run, tmp_path / "pkg", motion=DATA / "test_freebvh.bvh"))
+    assert result.motion_frames == 69 and result.spec["motion"]["fps"] == pytest.approx(30.0, rel=1e-4)

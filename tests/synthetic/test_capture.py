@@ -1,10 +1,12 @@
 """The synthetic performer's capture: determinism, resuming, topology segments, ground truth vs scans."""
 
 import filecmp
+from pathlib import Path
 
 import numpy as np
 import open3d as o3d
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from avh.capture.layout import frame_name, read_capture, read_fit
@@ -159,6 +161,26 @@ def test_motion_file_is_retargeted(tmp_path, anny_body):
         true = read_fit(out / "ground_truth" / "fits" / f"{frame_name(f)}.json")
         np.testing.assert_allclose(true.pose, expected.poses[source], atol=1e-6)
     assert read_json(out / "ground_truth" / "ground_truth.json")["timeline"][0][0].startswith("motion")
+
+
+def test_a_bvh_motion_makes_a_standing_performer(tmp_path, anny_body):
+    bvh = Path(__file__).resolve().parents[1] / "data" / "bvhtoolbox" / "test_freebvh.bvh"
+    out = tmp_path / "capture"
+    small = dict(gt_res=32, atlas_res=256, triangles=8000, segment_length=3, subdivision=1)
+    run(SynthConfig(out, 2, motion=bvh, parallel=False, contact_sheet=False, **small))
+    capture = read_capture(out)
+    assert capture.frames == [0, 1]
+    true = read_fit(out / "ground_truth" / "fits" / "000000.json")
+    with torch.no_grad():
+        vertices = anny_body.forward(
+            torch.as_tensor(true.pose)[None],
+            None,
+            torch.as_tensor(true.global_rotation)[None],
+            torch.as_tensor(true.translation)[None],
+        ).vertices[0]
+    assert (
+        abs(float(vertices[:, 2].min())) < 0.01 and float(vertices[:, 2].max()) > 1.5
+    )  # on the floor, upright
 
 
 def test_contact_sheet_picks_preferred_frames_then_spreads():
