@@ -398,6 +398,7 @@ def lowest_point(motion: Motion, body: BodyModel) -> float:
             motion.world,
         ),
         body,
+        guard=False,  # one frame may lie down; the whole sequence is guarded where it drives the body
     )
     with torch.no_grad():
         out = body.forward(

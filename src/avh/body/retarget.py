@@ -160,11 +160,13 @@ def check_fits_upright(fits: Motion, body: BodyModel, hint: str) -> None:
     check_upright(feet_to_head(fits, rest), fits.world, fits.source, hint)
 
 
-def body_motion(motion: Motion, body: BodyModel, smpl: BodyModel | None = None) -> Motion:
-    """An SMPL ``motion`` as fits of ``body`` in the body's own axes, after the upright guard: retargeted
-    onto anny (``smpl``, when given, places SMPL's pelvis exactly), or for an SMPL body in the origin
-    convention (:meth:`Motion.to_origin`) with its world turned into SMPL's axes."""
-    check_motion_upright(motion, smpl if smpl is not None else body)
+def body_motion(motion: Motion, body: BodyModel, smpl: BodyModel | None = None, guard: bool = True) -> Motion:
+    """An SMPL ``motion`` as fits of ``body`` in the body's own axes, after the upright guard (unless
+    ``guard`` is False: a part of a sequence that the guard sees whole): retargeted onto anny (``smpl``,
+    when given, places SMPL's pelvis exactly), or for an SMPL body in the origin convention
+    (:meth:`Motion.to_origin`) with its world turned into SMPL's axes."""
+    if guard:
+        check_motion_upright(motion, smpl if smpl is not None else body)
     if isinstance(body, AnnyBody):
         return retarget_motion(motion, body, smpl)
     if not isinstance(body, SMPLBody):
