@@ -151,3 +151,13 @@ def test_an_smpl_body_gets_the_motion_in_its_own_axes(tmp_path):
     np.testing.assert_allclose(a.global_rotation, b.global_rotation, atol=1e-5)
     np.testing.assert_allclose(a.translation, b.translation, atol=1e-5)
     assert a.world == b.world == SMPL_WORLD
+
+
+def test_the_guard_judges_the_whole_sequence(anny_body):
+    """A walk that lies down for a frame or two (a fall) still stands along its world's up axis."""
+    motion = _walk(frames=6)
+    rotation = motion.global_rotation.copy()
+    rotation[:2] = [np.pi / 2, 0.0, 0.0]  # two of six frames lying along +Z in SMPL's Y-up world
+    lying = Motion(**{**motion.__dict__, "global_rotation": rotation})
+    assert looks_up(feet_to_head(lying, smpl_rest_joints(anny_body))[:2]) == "z"
+    body_motion(lying, anny_body)  # no error: the sequence stands along +Y
