@@ -228,7 +228,8 @@ def animate_cmd(config: AnimateConfig) -> None:
 @config_options(Fields(ImportConfig, "config", arguments=("scans",)))
 def capture_import(config: ImportConfig) -> None:
     """Make a capture folder from your scans and SMPL fits: frames matched by the number in their names,
-    scans rewritten as textured OBJ in the body model's axes, fits converted (retargeted onto anny)."""
+    scans rewritten in metres and the body model's axes (textured OBJ, or PLY with vertex colours), fits
+    converted (retargeted onto anny)."""
     from avh.capture import ingest
 
     result = ingest.run(config)

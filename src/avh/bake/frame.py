@@ -128,9 +128,16 @@ def check_mesh(mesh: Mesh, name: str, max_degenerate_fraction: float, textured: 
     degenerate = float(np.mean(area2 <= 1e-12 * max(diagonal(v), 1e-12) ** 2))
     if degenerate > max_degenerate_fraction:
         raise BakeError(f"{name} has {degenerate:.1%} degenerate (zero-area) faces")
-    if textured:
-        if mesh.uv is None or mesh.uv_faces is None or mesh.texture is None:
-            raise BakeError(f"{name} has no texture or UVs")
+    if textured and not mesh.has_texture:
+        if mesh.colors is None:
+            raise BakeError(f"{name} has no texture or UVs, and no vertex colours")
+        colors = np.asarray(mesh.colors)
+        if colors.shape != v.shape or colors.dtype != np.uint8:
+            raise BakeError(
+                f"{name} vertex colours are not (V, 3) uint8 (shape {colors.shape}, {colors.dtype})"
+            )
+    elif textured:
+        assert mesh.uv is not None and mesh.uv_faces is not None and mesh.texture is not None
         tex = np.asarray(mesh.texture)
         if tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8 or tex.size == 0:
             raise BakeError(f"{name} texture is not an RGB uint8 image (shape {tex.shape}, {tex.dtype})")
@@ -139,6 +146,18 @@ def check_mesh(mesh: Mesh, name: str, max_degenerate_fraction: float, textured: 
             raise BakeError(f"{name} UV faces do not match its faces")
         if not np.isfinite(mesh.uv[uvf]).all():
             raise BakeError(f"{name} has NaN or infinite UVs")
+
+
+def scan_colors(scan: Mesh, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colour of the scan at surface points (face, barycentrics): its texture atlas at the
+    interpolated UVs, or, without one, its vertex colours interpolated barycentrically."""
+    if scan.has_texture:
+        assert scan.uv is not None and scan.uv_faces is not None and scan.texture is not None
+        uv = interpolate(np.asarray(scan.uv, np.float32), scan.uv_faces, face, bary)
+        return atlas_lookup(np.asarray(scan.texture), scan.uv, scan.uv_faces, uv)
+    assert scan.colors is not None
+    rgb = interpolate(np.asarray(scan.colors, np.float32), np.asarray(scan.faces), face, bary)
+    return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
 
 
 def _welded_vertex_normals(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> np.ndarray:
@@ -205,7 +224,8 @@ def _visibility(
 def bake_frame(
     body_mesh_S: Mesh, scan: Mesh, layout: BakeLayout, config: BakeConfig | None = None
 ) -> FrameMaps:
-    """Bake one frame: ``body_mesh_S`` (M^S, the layout's topology) and the textured ``scan``, both in
+    """Bake one frame: ``body_mesh_S`` (M^S, the layout's topology) and the ``scan`` (textured, or with
+    vertex colours), both in
     the posed root frame. Raises :class:`BakeError` with the reason for broken input."""
     cfg = config or BakeConfig()
     clock = Laps()
@@ -230,10 +250,8 @@ def bake_frame(
         raise BakeError("no texel found a match on the scan")
     clock.lap("correspond")
 
-    assert scan.uv is not None and scan.uv_faces is not None  # check_mesh(textured=True)
-    hit_uv = interpolate(np.asarray(scan.uv, np.float32), scan.uv_faces, matches.face[ok], matches.bary[ok])
     colors = np.zeros((len(r), 3), np.uint8)
-    colors[ok] = atlas_lookup(np.asarray(scan.texture), scan.uv, scan.uv_faces, hit_uv)
+    colors[ok] = scan_colors(scan, matches.face[ok], matches.bary[ok])
     displacement = np.where(ok[:, None], matches.point - s, 0.0).astype(np.float32)
     clock.lap("color_displacement")
     v, w = _visibility(target, vr, matches, layout, cfg, clock)

@@ -15,8 +15,12 @@ For anny the SMPL fits are retargeted (:func:`avh.body.retarget.body_motion`: po
 anny's pelvis on SMPL's); its shape starts at anny's default, for ``avh fit`` to estimate. For SMPL the
 fits are copied (AMASS's pelvis-centred rotation turned into EasyMocap's origin convention), the shape is
 the mean betas.
-Each scan is read, checked (it needs a texture), rotated and written as ``scan.obj`` + ``.mtl`` + ``.png``;
-a rerun skips the frames already written, and ``capture.json`` is written last.
+Scans may be in millimetres, centimetres or metres (``units``; the SMPL fits are in metres): each is
+scaled to metres and refused if its size is not a person's (:func:`avh.capture.units.check_size` names
+the unit it looks like). Each scan is read, checked (it needs a texture or vertex colours), rotated,
+scaled and written as ``scan.obj`` + ``.mtl`` + ``.png`` (textured; several materials packed into one
+atlas) or ``scan.ply`` (vertex colours); a rerun skips the frames already written, and ``capture.json``
+is written last.
 """
 
 from __future__ import annotations
@@ -40,8 +44,9 @@ from avh.body.fit import FrameFit
 from avh.body.motion import Motion, read_amass, read_easymocap
 from avh.body.retarget import body_motion
 from avh.capture.layout import CAPTURE_FILE, find_scan, frame_name, write_fit, write_shape
+from avh.capture.units import UNITS, check_size
 from avh.errors import AvhError
-from avh.geometry.meshio import SCAN_SUFFIXES, load_scan, write_textured_obj
+from avh.geometry.meshio import SCAN_SUFFIXES, load_scan, write_colored_ply, write_textured_obj
 from avh.parallel import map_frames
 from avh.resume import open_stage
 from avh.storage import atomic_path, write_json
@@ -66,6 +71,8 @@ class ImportConfig:
     and EasyMocap z)."""
     world_front: str | None = None
     """Front axis of that world (default: the format's, or the one that goes with --world-up)."""
+    units: str = "m"
+    """Length unit of the scans: 'mm', 'cm' or 'm' (the SMPL fits are in metres)."""
     fps: float | None = None
     """Frame rate (default: the AMASS file's, else 25)."""
     person_id: int | None = None
@@ -79,6 +86,7 @@ class ImportConfig:
         checks.one_of(self, "body_model", BODY_MODELS)
         checks.one_of(self, "world_up", AXES)
         checks.one_of(self, "world_front", AXES)
+        checks.one_of(self, "units", tuple(UNITS))
         checks.finite(self)
         checks.positive(self, "fps")
         checks.at_least(self, 0, "person_id")
@@ -108,6 +116,8 @@ class ImportResult:
     """Scans converted by this run (a rerun skips those already written)."""
     triangles: dict[str, int]
     seconds: float
+    units: str = "m"
+    """The scans' length unit (they were scaled from it to metres)."""
 
 
 def frame_number(path: Path) -> int:
@@ -162,16 +172,29 @@ def world_rotation(world: World, body_up: str) -> np.ndarray:
     return axes_rotation(world, native_world(body_up))
 
 
-def convert_scan(task: tuple[Path, Path, np.ndarray]) -> int:
-    """Read one scan, rotate it into the capture's axes and write ``folder/scan.obj`` (+ .mtl, .png);
-    returns its triangle count."""
-    source, folder, rotation = task
+def convert_scan(task: tuple[Path, Path, np.ndarray, str]) -> int:
+    """Read one scan, rotate it into the capture's axes, scale it to metres, check its size and write
+    ``folder/scan.obj`` (+ .mtl, .png) or, for vertex colours, ``folder/scan.ply``; returns its triangle
+    count."""
+    source, folder, rotation, units = task
     mesh = load_scan(source)
-    if not mesh.has_texture:
-        raise AvhError(f"{source}: the scan has no texture (an OBJ with map_Kd, or a textured GLB/PLY)")
-    mesh.vertices = np.asarray(mesh.vertices, np.float64) @ rotation.T
-    write_textured_obj(folder / "scan.obj", mesh, compression=1)
+    if not mesh.has_texture and not mesh.has_colors:
+        raise AvhError(
+            f"{source}: the scan has no colour: no texture (OBJ with map_Kd, a textured GLB) and no vertex "
+            "colours (PLY red/green/blue, OBJ 'v x y z r g b', glTF COLOR_0)"
+        )
+    mesh.vertices = (np.asarray(mesh.vertices, np.float64) @ rotation.T * UNITS[units]).astype(np.float32)
+    check_size(mesh.vertices, source, units)
+    if mesh.has_texture:
+        write_textured_obj(folder / "scan.obj", mesh, compression=1)
+    else:
+        write_colored_ply(folder / "scan.ply", mesh)
     return len(mesh.faces)
+
+
+def scan_written(folder: Path) -> bool:
+    """Whether a frame's scan is written (``convert_scan`` writes the scan file last)."""
+    return (folder / "scan.obj").is_file() or (folder / "scan.ply").is_file()
 
 
 OWNED = ("capture.json", "import.json", "scans", "fits")
@@ -219,9 +242,9 @@ def _run(config: ImportConfig, body: BodyModel | None, smpl: BodyModel | None) -
                 with atomic_path(out / "fits" / "easymocap" / f"{frame_name(f)}.json") as tmp:
                     shutil.copyfile(path, tmp)
     todo = [
-        (scans[f], out / "scans" / frame_name(f), rotation)
+        (scans[f], out / "scans" / frame_name(f), rotation, config.units)
         for f in frames
-        if not (out / "scans" / frame_name(f) / "scan.obj").is_file()
+        if not scan_written(out / "scans" / frame_name(f))
     ]
     triangles = {task[1].name: n for task, n in map_frames(convert_scan, todo, config.workers)}
     result = ImportResult(
@@ -229,6 +252,7 @@ def _run(config: ImportConfig, body: BodyModel | None, smpl: BodyModel | None) -
         fits=str(Path(config.fits).resolve()),
         body_model=body.name,
         world_up=motion.world.up,
+        units=config.units,
         world_to_capture=np.round(rotation, 6).tolist(),
         frames=frames,
         scans_without_fit=sorted(set(scans) - set(numbers)),

@@ -2,7 +2,8 @@
 
 ```
 DIR/capture.json                  fps, body model, frame list
-DIR/scans/NNNNNN/scan.obj|.glb|.ply   one textured mesh per frame (OBJ with its .mtl and texture)
+DIR/scans/NNNNNN/scan.obj|.glb|.ply   one mesh per frame in metres: textured (OBJ with its .mtl and
+                                  texture) or with vertex colours (PLY)
 DIR/fits/shape.json               the shape shared by all frames
 DIR/fits/NNNNNN.json              per frame: pose, global rotation, translation, scale
 DIR/fits/easymocap/NNNNNN.json    the same fits as EasyMocap SMPL output (optional)

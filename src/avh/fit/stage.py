@@ -51,6 +51,7 @@ from avh.capture.layout import (
     write_fit,
     write_shape,
 )
+from avh.capture.units import check_size
 from avh.errors import AvhError
 from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, refine
 from avh.geometry.meshio import load_scan
@@ -224,10 +225,16 @@ def shape_frames(capture: Capture, count: int) -> list[int]:
     return [good[i] for i in sorted(set(picks.tolist()))]
 
 
+UNITS_HINT = "import the scans again with avh capture import --units"
+
+
 def fit_shape(fitter: Fitter) -> np.ndarray:
-    """Refine the shared shape on a few frames (with their poses) and write it to OUT."""
+    """Refine the shared shape on a few frames (with their poses) and write it to OUT. A scan or a fitted
+    body that is not a person's size in metres is refused (:func:`avh.capture.units.check_size`)."""
     capture, config, out = fitter.capture, fitter.config, fitter.out
     frames = shape_frames(capture, config.shape_frames)
+    first = (frames or capture.frames)[0]
+    check_size(load_scan(capture.scans[first]).vertices, capture.scans[first], option=UNITS_HINT)
     record: dict[str, Any] = {"frames": frames, "provided": capture.shape, "inputs": fitter.shape_inputs()}
     start = time.perf_counter()
     shape = capture.shape
@@ -249,6 +256,8 @@ def fit_shape(fitter: Fitter) -> np.ndarray:
                 shape = result.shape
             else:
                 record["reason"] = "the shared shape did not lower the data residual: kept the provided shape"
+    fitted = posed_world(fitter.body, shape, capture.fits[first])
+    check_size(fitted, f"{capture.root}: frame {first}'s fitted body", option=UNITS_HINT)
     record.update(shape=shape, seconds=time.perf_counter() - start)
     if fitter.true_shape is not None:
         record["truth"] = _shape_truth(fitter.body, fitter.true_shape, capture.shape, shape)

@@ -12,7 +12,8 @@ import scipy.sparse as sp
 class Mesh:
     """A triangle mesh. UVs are per face corner: ``uv_faces`` index ``uv`` (seams split UVs, not
     vertices); UV (0, 0) is the texture image's bottom-left (OBJ/OpenGL). ``texture`` is an
-    (H, W, 3) uint8 sRGB image, row 0 at the top."""
+    (H, W, 3) uint8 sRGB image, row 0 at the top. A scan without UVs may carry its colour per vertex
+    (``colors``) instead."""
 
     vertices: np.ndarray
     """(V, 3) float32."""
@@ -24,10 +25,16 @@ class Mesh:
     """(F, 3) int64."""
     texture: np.ndarray | None = None
     """(H, W, 3) uint8."""
+    colors: np.ndarray | None = None
+    """(V, 3) uint8 sRGB per-vertex colours."""
 
     @property
     def has_texture(self) -> bool:
         return self.uv is not None and self.uv_faces is not None and self.texture is not None
+
+    @property
+    def has_colors(self) -> bool:
+        return self.colors is not None
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -1,13 +1,22 @@
 """Texture lookups: bilinear samples of an image at UV coordinates, with the texel-centre convention of
-:mod:`avh.geometry.uv` (texel (i, j) at u = (j + ½)/W, v = 1 − (i + ½)/H)."""
+:mod:`avh.geometry.uv` (texel (i, j) at u = (j + ½)/W, v = 1 − (i + ½)/H); texture images read from
+files, and several images packed into one atlas."""
 
 from __future__ import annotations
 
 import hashlib
+import math
+import os
 
 import numpy as np
 
+from avh.errors import AvhError
 from avh.geometry.uv import uv_coverage
+from avh.storage import existing_file, native_output_hidden
+
+GUTTER = 2
+"""Texels of replicated border around each image packed into an atlas: a bilinear lookup at an image's
+edge reads at most one texel beyond it, never its neighbour's."""
 
 _coverage_cache: dict[bytes, np.ndarray] = {}
 
@@ -74,3 +83,58 @@ def sample_map(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
         for dx, wx in ((0, 1 - fx), (1, fx)):
             out += wx * wy * flat[np.clip(y0 + dy, 0, h - 1) * w + np.clip(x0 + dx, 0, w - 1)]
     return out
+
+
+def read_texture(path: str | os.PathLike) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of a texture image file (PNG or JPEG; gray is spread to RGB, alpha dropped,
+    16-bit scaled to 8)."""
+    import cv2
+
+    path = existing_file(path)
+    with native_output_hidden():  # OpenCV logs about a damaged file before it gives up
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None or image.size == 0:
+        raise AvhError(f"{path}: not a readable texture image (PNG or JPEG)")
+    if image.dtype == np.uint16:
+        image = (image // 257).astype(np.uint8)
+    if image.dtype != np.uint8:
+        raise AvhError(f"{path}: expected an 8- or 16-bit texture image, got {image.dtype}")
+    if image.ndim == 2:
+        return np.repeat(image[:, :, None], 3, axis=2)
+    return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+
+
+def pack_textures(
+    images: list[np.ndarray], uv: np.ndarray, uv_faces: np.ndarray, face_image: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One atlas for a mesh whose faces sample several images: face ``f`` samples ``images[face_image[f]]``
+    at its UVs (``uv``, ``uv_faces``; clamped to [0, 1]). Returns the atlas and the UVs and UV faces that
+    sample it in the same places. The images are laid out row by row at their own sizes, each inside a
+    :data:`GUTTER` of its replicated border."""
+    import cv2
+
+    columns = math.ceil(math.sqrt(len(images)))
+    padded = [cv2.copyMakeBorder(im, *(GUTTER,) * 4, cv2.BORDER_REPLICATE) for im in images]
+    rows = [padded[i : i + columns] for i in range(0, len(padded), columns)]
+    height = sum(max(p.shape[0] for p in row) for row in rows)
+    width = max(sum(p.shape[1] for p in row) for row in rows)
+    atlas = np.zeros((height, width, 3), np.uint8)
+    origin = np.zeros((len(images), 2), np.int64)  # (x, y) of each image's first texel
+    y = 0
+    for r, row in enumerate(rows):
+        x = 0
+        for c, p in enumerate(row):
+            atlas[y : y + p.shape[0], x : x + p.shape[1]] = p
+            origin[r * columns + c] = (x + GUTTER, y + GUTTER)
+            x += p.shape[1]
+        y += max(p.shape[0] for p in row)
+    # one UV per (UV index, image) pair a face uses: a UV shared by two images' faces is split
+    key = uv_faces * len(images) + face_image[:, None]
+    used, inverse = np.unique(key, return_inverse=True)
+    which = used % len(images)
+    size = np.array([im.shape[:2] for im in images], np.float64)[which]  # (h, w)
+    base = np.clip(np.asarray(uv, np.float64)[used // len(images)], 0.0, 1.0)
+    packed = np.empty((len(used), 2), np.float32)
+    packed[:, 0] = (origin[which, 0] + base[:, 0] * size[:, 1]) / width
+    packed[:, 1] = 1.0 - (origin[which, 1] + (1.0 - base[:, 1]) * size[:, 0]) / height
+    return atlas, packed, inverse.reshape(uv_faces.shape).astype(np.int64)

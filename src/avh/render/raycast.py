@@ -77,8 +77,8 @@ def render(
     color: tuple[int, int, int] = (190, 190, 190),
     background: int = 255,
 ) -> np.ndarray:
-    """(H, W, 3) uint8 image of ``mesh``: its texture where it has one, else ``color``, lit by a light
-    at the camera."""
+    """(H, W, 3) uint8 image of ``mesh``: its texture where it has one, else its vertex colours, else
+    ``color``, lit by a light at the camera."""
     origins, dirs = camera.rays()
     hits = RayEngine(mesh.vertices, mesh.faces).cast(origins, dirs)
     image = np.full((camera.height * camera.width, 3), background, np.uint8)
@@ -90,6 +90,8 @@ def render(
     if mesh.uv is not None and mesh.uv_faces is not None and mesh.texture is not None:
         uv = np.einsum("nk,nkc->nc", bary, mesh.uv[mesh.uv_faces[face]])
         albedo = atlas_lookup(mesh.texture, mesh.uv, mesh.uv_faces, uv).astype(np.float32)
+    elif mesh.colors is not None:
+        albedo = np.einsum("nk,nkc->nc", bary, mesh.colors[mesh.faces[face]].astype(np.float32))
     else:
         albedo = np.broadcast_to(np.asarray(color, np.float32), (int(hit.sum()), 3))
     image[hit] = np.clip(albedo * shade[:, None], 0, 255).astype(np.uint8)
