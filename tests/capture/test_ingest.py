@@ -168,7 +168,7 @@ def test_bad_input_names_the_file(smpl, anny_body, tmp_path):
     (scans / "take_0010.obj").write_text((scans / "take_0010.obj").read_text().replace("mtllib", "# mtllib"))
     (tmp_path / "fits").mkdir()
     write_easymocap(tmp_path / "fits", _motion())[0].rename(tmp_path / "fits" / "000010.json")
-    with pytest.raises(AvhError, match=r"take_0010.obj: the scan has no texture"):
+    with pytest.raises(AvhError, match=r"take_0010.obj: the scan has no colour"):
         import_capture(ImportConfig(scans, tmp_path / "fits", tmp_path / "b", world_up="y"), body=anny_body)
     assert not (tmp_path / "b" / "capture.json").exists()  # an import that failed is no capture
     with pytest.raises(AvhError, match="world_up: must be one of x, y, z, -x, -y, -z"):
