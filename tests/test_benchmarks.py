@@ -218,6 +218,21 @@ def test_bvh_read():
     assert result["frames"] == 20 and 0 < result["read_s"] <= result["read_and_retarget_s"]
 
 
+def test_large_scan(tmp_path):
+    """A 20 k-triangle scan at 64² (the benchmark's numbers are at 1.1 M and 1024²)."""
+    args = ["--triangles", 20_000, "--resolution", 64, "--texture", 64, "--out", tmp_path / "large"]
+    [result] = json_documents(bench("large_scan.py", *args))
+    assert result["triangles"] == {"obj": 19_880, "ply": 19_880}
+    assert set(result["obj"]) == {"read_obj", "read_trimesh", "import", "bake"} and set(result["ply"]) == {
+        "import",
+        "bake",
+    }
+    for fmt in ("obj", "ply"):
+        for record in result[fmt].values():
+            assert record["seconds"] > 0 and record["peak_rss_mb"] >= record["rss_before_mb"] > 0
+        assert result[fmt]["bake"]["coverage_0.5"] > 0.5, fmt  # the scan is baked, not merely read
+
+
 def test_train_synthetic(tiny_capture, tmp_path):
     """The true fits (refining on demand is fit_synthetic's), the mean base, one epoch at 32²."""
     args = ["--capture", tiny_capture[0], "--out", tmp_path, "--fits", "true", "--train", 2, "--val", 1]

@@ -92,6 +92,7 @@ IMPORT = _options(
         ("--fps", "-25"),
         ("--fps", "nan"),
         ("--world-up", "up"),
+        ("--units", "inch"),
         ("--body-model", "mano"),
         ("--person-id", "-1"),
         ("--workers", "0"),
@@ -126,6 +127,36 @@ IMPORT = _options(
         "capture import {capture}/scans --fits {v}/m.npz --out {out}/i",
         ("m.npz",),
         folder_of({"m.npz": b"PK\x03\x04junk"}),
+    ),
+    *[
+        (
+            f"import-scan-{name}",
+            "capture import {v} --fits {capture}/fits/easymocap --out {out}/i",
+            ("{v}/000000.obj", *expected),
+            folder_of({"000000.obj": obj} | extra),
+        )
+        for name, obj, extra, expected in [
+            ("no-faces", "v 0 0 0\nv 1 0 0\nv 0 1 0\n", {}, ("no faces",)),
+            ("nan", "v nan 0 0 1 0 0\nv 1 0 0 1 0 0\nv 0 1 0 1 0 0\nf 1 2 3\n", {}, ("NaN",)),
+            ("no-colour", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", {}, ("no colour",)),
+            (
+                "in-mm",
+                "v 0 0 0 1 0 0\nv 400 0 0 1 0 0\nv 0 1750 0 1 0 0\nf 1 2 3\n",
+                {},
+                ("1750 m", "looks like millimetres: --units mm"),
+            ),
+        ]
+    ],
+    (
+        "import-scan-texture-missing",
+        "capture import {v} --fits {capture}/fits/easymocap --out {out}/i",
+        ("{v}/gone.png", "not found"),
+        folder_of(
+            {
+                "000000.obj": "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\n",
+                "m.mtl": "newmtl a\nmap_Kd gone.png\n",
+            }
+        ),
     ),
     ("import-out-file", f"capture import {IMPORT_SOURCES} --out {{file}}", ("{file}", "is a file"), None),
     ("import-out-readonly", f"capture import {IMPORT_SOURCES} --out {{ro}}/i", ("{ro}", "read-only"), None),
