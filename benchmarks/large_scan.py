@@ -91,12 +91,21 @@ def write_user_files(out: Path, triangles: int, texture: int) -> dict[str, Path]
     return {"obj": obj, "ply": ply}
 
 
+def peak_rss_mb() -> float:
+    """This process's peak resident memory (MB): Linux's VmHWM, which starts afresh at exec (``ru_maxrss``
+    would carry the parent's peak into the child)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def step(name: str, source: Path, work: Path, resolution: int) -> dict[str, float]:
     """One step in this process: its seconds, peak RSS and the RSS before it (MB; trimesh, which reads
     PLY and GLB, imported before, as in a stage that has read one scan)."""
     import trimesh
 
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    before = peak_rss_mb()
     start = time.perf_counter()
     record: dict[str, float] = {}
     if name == "read_obj":
@@ -115,7 +124,7 @@ def step(name: str, source: Path, work: Path, resolution: int) -> dict[str, floa
         record |= {"layout_s": layout_s, "read_s": read_s, "coverage_0.5": maps.stats["coverage_0.5"]}
         record |= {f"bake_{k}_s": v for k, v in maps.stats["seconds"].items()}
     record["seconds"] = time.perf_counter() - start
-    record["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    record["peak_rss_mb"] = peak_rss_mb()
     record["rss_before_mb"] = before
     return {k: round(v, 3) for k, v in record.items()}
 
