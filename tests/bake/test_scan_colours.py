@@ -4,10 +4,10 @@ point), and an atlas packed from several materials (each face samples its own im
 import numpy as np
 import pytest
 
-from avh.bake.frame import BakeConfig, bake_frame, prepare_layout, scan_colors
+from avh.bake.frame import BakeConfig, bake_frame, prepare_layout
 from avh.geometry.mesh import Mesh
 from avh.geometry.primitives import uv_sphere
-from avh.geometry.texture import pack_textures
+from avh.geometry.texture import pack_textures, surface_colors
 
 BODY_RADIUS = 0.95
 
@@ -55,7 +55,7 @@ def test_each_face_samples_its_own_image_after_packing():
     atlas, packed, packed_faces = pack_textures([red, blue, ramp], uv, faces, np.array([0, 1, 2]))
     scan = Mesh(vertices, faces, packed, packed_faces, atlas)
     bary = np.array([[1 / 3, 1 / 3, 1 / 3]] * 3, np.float32)
-    colours = scan_colors(scan, np.arange(3), bary)
+    colours = surface_colors(scan, np.arange(3), bary)
     assert colours[0].tolist() == [255, 0, 0] and colours[1].tolist() == [0, 0, 255]
     # face 2 at its corners' mean UV (1/3, 1/3): the ramp's column at u = 1/3, x = 4/3 − ½ between 0 and 1
     expected = 0 + (4 / 3 - 0.5) * 64

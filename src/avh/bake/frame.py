@@ -26,13 +26,12 @@ from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import (
     Mesh,
     diagonal,
-    interpolate,
     normalize,
     uniform_laplacian,
     vertex_normals,
     weld,
 )
-from avh.geometry.texture import atlas_lookup
+from avh.geometry.texture import surface_colors
 from avh.geometry.uv import TexelMap, texel_map
 
 MAX_RESOLUTION = 8192
@@ -148,18 +147,6 @@ def check_mesh(mesh: Mesh, name: str, max_degenerate_fraction: float, textured: 
             raise BakeError(f"{name} has NaN or infinite UVs")
 
 
-def scan_colors(scan: Mesh, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
-    """(N, 3) uint8 colour of the scan at surface points (face, barycentrics): its texture atlas at the
-    interpolated UVs, or, without one, its vertex colours interpolated barycentrically."""
-    if scan.has_texture:
-        assert scan.uv is not None and scan.uv_faces is not None and scan.texture is not None
-        uv = interpolate(np.asarray(scan.uv, np.float32), scan.uv_faces, face, bary)
-        return atlas_lookup(np.asarray(scan.texture), scan.uv, scan.uv_faces, uv)
-    assert scan.colors is not None
-    rgb = interpolate(np.asarray(scan.colors, np.float32), np.asarray(scan.faces), face, bary)
-    return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
-
-
 def _welded_vertex_normals(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> np.ndarray:
     """Vertex normals computed on the welded mesh, returned per input vertex."""
     wv, wf, index = weld(vertices, faces, tolerance)
@@ -251,7 +238,7 @@ def bake_frame(
     clock.lap("correspond")
 
     colors = np.zeros((len(r), 3), np.uint8)
-    colors[ok] = scan_colors(scan, matches.face[ok], matches.bary[ok])
+    colors[ok] = surface_colors(scan, matches.face[ok], matches.bary[ok])
     displacement = np.where(ok[:, None], matches.point - s, 0.0).astype(np.float32)
     clock.lap("color_displacement")
     v, w = _visibility(target, vr, matches, layout, cfg, clock)

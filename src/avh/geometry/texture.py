@@ -11,6 +11,7 @@ import os
 import numpy as np
 
 from avh.errors import AvhError
+from avh.geometry.mesh import Mesh, interpolate
 from avh.geometry.uv import uv_coverage
 from avh.storage import existing_file, native_output_hidden
 
@@ -66,6 +67,20 @@ def atlas_lookup(
     color[alone] = flat[nearest[alone]]
     color[~alone] /= total[~alone, None]
     return np.clip(np.rint(color), 0, 255).astype(np.uint8)
+
+
+def surface_colors(mesh: Mesh, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colour of a mesh at surface points (face, barycentrics): its texture atlas at the
+    interpolated UVs, or, without one, its vertex colours interpolated barycentrically (grey without
+    either)."""
+    if mesh.has_texture:
+        assert mesh.uv is not None and mesh.uv_faces is not None and mesh.texture is not None
+        uv = interpolate(np.asarray(mesh.uv, np.float32), mesh.uv_faces, face, bary)
+        return atlas_lookup(np.asarray(mesh.texture), mesh.uv, mesh.uv_faces, uv)
+    if mesh.colors is None:
+        return np.full((len(face), 3), 190, np.uint8)
+    rgb = interpolate(np.asarray(mesh.colors, np.float32), np.asarray(mesh.faces), face, bary)
+    return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
 
 
 def sample_map(image: np.ndarray, uv: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 
 from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import Mesh, normalize, vertex_normals
-from avh.geometry.texture import atlas_lookup
+from avh.geometry.texture import surface_colors
 
 FRONT = {"z": np.array([0.0, -1.0, 0.0]), "y": np.array([0.0, 0.0, 1.0])}
 """The direction a body faces, by up axis: anny (Z up) faces −Y, SMPL (Y up) faces +Z."""
@@ -87,11 +87,8 @@ def render(
     normals = vertex_normals(mesh.vertices.astype(np.float32), mesh.faces)
     n = normalize(np.einsum("nk,nkc->nc", bary, normals[mesh.faces[face]]))
     shade = 0.25 + 0.75 * np.abs(np.einsum("nc,nc->n", n, dirs[hit]))
-    if mesh.uv is not None and mesh.uv_faces is not None and mesh.texture is not None:
-        uv = np.einsum("nk,nkc->nc", bary, mesh.uv[mesh.uv_faces[face]])
-        albedo = atlas_lookup(mesh.texture, mesh.uv, mesh.uv_faces, uv).astype(np.float32)
-    elif mesh.colors is not None:
-        albedo = np.einsum("nk,nkc->nc", bary, mesh.colors[mesh.faces[face]].astype(np.float32))
+    if mesh.has_texture or mesh.has_colors:
+        albedo = surface_colors(mesh, face, bary).astype(np.float32)
     else:
         albedo = np.broadcast_to(np.asarray(color, np.float32), (int(hit.sum()), 3))
     image[hit] = np.clip(albedo * shade[:, None], 0, 255).astype(np.uint8)
