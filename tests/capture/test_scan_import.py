@@ -49,9 +49,11 @@ def test_scans_in_mm_or_cm_import_as_metres_and_are_refused_without_units(user, 
     with pytest.raises(
         AvhError, match=f"take_0010.obj: the body measures .* m .*looks like {name}: --units {units}"
     ):
-        import_capture(ImportConfig(scans, fits, tmp_path / "wrong", body_model="smpl"), body=body)
+        import_capture(
+            ImportConfig(scans, fits, tmp_path / "wrong", body_model="smpl", world_up="y"), body=body
+        )
     summary = import_capture(
-        ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl", units=units), body=body
+        ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl", world_up="y", units=units), body=body
     )
     assert summary.units == units
     capture = read_capture(tmp_path / "cap")
@@ -65,7 +67,7 @@ def test_vertex_coloured_scans_import_as_ply_and_uncoloured_ones_are_refused(use
     body, scans, fits, posed = user
     colours = np.random.default_rng(2).integers(0, 256, (len(posed.vertices[0]), 3), dtype=np.uint8)
     _rewrite(scans, lambda m: Mesh(m.vertices, m.faces, colors=colours))
-    import_capture(ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl"), body=body)
+    import_capture(ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl", world_up="y"), body=body)
     capture = read_capture(tmp_path / "cap")
     for k, frame in enumerate(FRAMES):
         assert capture.scans[frame].name == "scan.ply"
@@ -77,7 +79,9 @@ def test_vertex_coloured_scans_import_as_ply_and_uncoloured_ones_are_refused(use
     bare = scans / "take_0011.ply"
     trimesh.Trimesh(posed.vertices[1].numpy(), body.faces, process=False).export(bare)
     with pytest.raises(AvhError, match="take_0011.ply: the scan has no colour"):
-        import_capture(ImportConfig(scans, fits, tmp_path / "bare", body_model="smpl"), body=body)
+        import_capture(
+            ImportConfig(scans, fits, tmp_path / "bare", body_model="smpl", world_up="y"), body=body
+        )
 
 
 def test_fit_refuses_a_capture_whose_scans_are_in_millimetres(user, smpl, tmp_path, monkeypatch):
@@ -85,7 +89,7 @@ def test_fit_refuses_a_capture_whose_scans_are_in_millimetres(user, smpl, tmp_pa
     files = smpl[1]
     monkeypatch.setenv("AVH_SMPL_MODEL", str(files.npz))
     monkeypatch.setenv("AVH_SMPL_UV", str(files.uv_obj))
-    import_capture(ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl"), body=body)
+    import_capture(ImportConfig(scans, fits, tmp_path / "cap", body_model="smpl", world_up="y"), body=body)
     for path in sorted((tmp_path / "cap" / "scans").glob("*/scan.obj")):  # made by hand, in mm
         mesh = load_scan(path)
         write_textured_obj(path, Mesh(mesh.vertices * 1000, mesh.faces, mesh.uv, mesh.uv_faces, mesh.texture))
