@@ -131,7 +131,7 @@ IMPORT = _options(
     *[
         (
             f"import-scan-{name}",
-            "capture import {v} --fits {capture}/fits/easymocap --out {out}/i",
+            "capture import {v} --fits {capture}/fits/easymocap --world-up y --out {out}/i",
             ("{v}/000000.obj", *expected),
             folder_of({"000000.obj": obj} | extra),
         )
@@ -149,7 +149,7 @@ IMPORT = _options(
     ],
     (
         "import-scan-texture-missing",
-        "capture import {v} --fits {capture}/fits/easymocap --out {out}/i",
+        "capture import {v} --fits {capture}/fits/easymocap --world-up y --out {out}/i",
         ("{v}/gone.png", "not found"),
         folder_of(
             {
