@@ -79,7 +79,7 @@ def test_every_module_is_in_a_layer():
     "source, message",
     [
         ("from avh.report.page import run\n", "a layer above"),
-        ("import avh.avatar.mesh\n", "a layer above"),
+        ("import avh.avatar.animate\n", "a layer above"),
         ("def f():\n    from avh.synthetic.capture import run\n", "only the oracle"),
     ],
 )

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from avh.avatar.mesh import avatar_layout, build_avatar
 from avh.bake.maps import write_maps
+from avh.body.avatar_mesh import avatar_layout, build_avatar
 from avh.body.fit import FrameFit
 from avh.geometry.gltf import GLTF_AXES, split_seams, write_glb
 from avh.geometry.meshio import load_scan, write_textured_obj

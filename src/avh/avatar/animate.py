@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 
 from avh import checks
-from avh.avatar.mesh import avatar_layout, build_avatar
 from avh.avatar.synthesize import Run, load_run, synthesize
 from avh.bake.maps import write_maps
+from avh.body.avatar_mesh import avatar_layout, build_avatar
 from avh.body.base import BodyModel
 from avh.body.fit import FrameFit, posed_root
 from avh.body.motion import Motion, MotionOptions, read_motion
@@ -70,7 +70,7 @@ class AnimateConfig:
     """'auto', 'cpu' or 'cuda'."""
     subdivide: int | None = None
     """Midpoint subdivisions of the body mesh (default: about as many vertices as the maps have valid
-    texels, :func:`avh.avatar.mesh.default_levels`)."""
+    texels, :func:`avh.body.avatar_mesh.default_levels`)."""
     format: str = "glb"
     """'glb' or 'obj'."""
     preview: bool = False

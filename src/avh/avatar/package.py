@@ -31,9 +31,9 @@ import torch
 
 from avh import checks
 from avh.avatar.animate import motion_fits, read_poses
-from avh.avatar.mesh import fill_outside, nearest_valid
 from avh.avatar.synthesize import Run, load_run, synthesize
 from avh.body.anny import SMPL_TO_ANNY, AnnyBody
+from avh.body.avatar_mesh import fill_outside, nearest_valid
 from avh.body.fit import FrameFit
 from avh.body.motion import MotionOptions, read_motion
 from avh.capture.layout import CAPTURE_FILE

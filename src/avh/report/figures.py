@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from avh.avatar.mesh import avatar_layout, build_avatar
 from avh.avatar.synthesize import Run
+from avh.body.avatar_mesh import avatar_layout, build_avatar
 from avh.body.fit import FrameFit
 from avh.model.data import MapsDataset
 from avh.model.evaluate import Predictor, evaluate

@@ -6,16 +6,15 @@ import pytest
 import roma
 import torch
 
-from avh.avatar.mesh import avatar_layout, build_avatar, default_levels
+from avatar.conftest import SHAPE as ANNY_SHAPE
+from avh.body.avatar_mesh import avatar_layout, build_avatar, default_levels
 from avh.body.fit import FrameFit, posed_root
 from avh.capture.layout import read_capture, read_fit, read_shape
 from avh.geometry.engine import RayEngine
 from avh.geometry.meshio import load_scan
 from avh.model.truth import truth_dataset
 
-from . import conftest
-
-SHAPE = np.array(conftest.SHAPE, np.float32)
+SHAPE = np.array(ANNY_SHAPE, np.float32)
 
 
 @pytest.fixture(scope="module")

@@ -110,10 +110,12 @@ def build_avatar(
     texture: np.ndarray,
     displacement: np.ndarray,
     layout: AvatarLayout | None = None,
+    posed: np.ndarray | None = None,
 ) -> Mesh:
     """The avatar mesh of ``fit`` (module docstring): world vertices, fine faces, UVs, and ``texture``
     as its uint8 image. ``texture`` (R, R, 3) in [0, 1] and ``displacement`` (R, R, 3) metres (root
-    frame) are images, row 0 at the top; ``layout`` defaults to one at their resolution."""
+    frame) are images, row 0 at the top; ``layout`` defaults to one at their resolution; ``posed``, the
+    body's vertices in the fit's pose (root frame), to :func:`~avh.body.fit.posed_root`'s."""
     resolution = displacement.shape[0]
     if texture.shape != (resolution, resolution, 3) or displacement.shape != (resolution, resolution, 3):
         raise AvhError(f"maps must both be (R, R, 3), got {texture.shape} and {displacement.shape}")
@@ -121,6 +123,7 @@ def build_avatar(
     if layout.resolution != resolution:
         raise AvhError(f"the avatar layout is for {layout.resolution}² maps, the maps are {resolution}²")
     offsets = layout.uv_mean @ sample_map(fill_outside(displacement, layout.nearest), layout.uv)
-    root = np.asarray(layout.subdivision @ posed_root(body, shape, fit.pose), np.float32) + offsets
+    posed = posed_root(body, shape, fit.pose) if posed is None else posed
+    root = np.asarray(layout.subdivision @ posed, np.float32) + offsets
     image = np.clip(np.rint(fill_outside(texture, layout.nearest) * 255), 0, 255).astype(np.uint8)
     return Mesh(fit.to_world(root), layout.faces, layout.uv, layout.uv_faces, image)
