@@ -5,13 +5,15 @@ texels with κ ≥ 0.5, and the mean displacement error (Euclidean, mm) over val
 target is no outlier. Baselines: the maps of the training frame nearest in pose (Euclidean distance of the
 sin/cos encodings) and the per-texel mean of the training maps (displacement: mean of valid inliers).
 On a synthetic capture the same metrics are also taken against the true maps of held-out frames and of
-novel poses (:mod:`avh.model.truth`).
+novel poses (:mod:`avh.model.truth`). On any capture, image-space metrics (:mod:`avh.model.images`) compare
+renders of each predictor's avatar with renders of the truth: on a synthetic capture its true surface in
+held-out frames and novel poses, on a real one the scans of held-out frames in their fitted poses.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,15 +22,23 @@ import numpy as np
 import torch
 
 from avh import checks
+from avh.bake.stage import BakeResult
+from avh.body import load_body
+from avh.capture.fits import fit_source
 from avh.capture.layout import Capture, read_capture
-from avh.dataset.index import read_index
+from avh.dataset.index import DatasetIndex, read_index
 from avh.dataset.select import SelectConfig
 from avh.errors import AvhError
+from avh.geometry.mesh import Mesh
+from avh.geometry.meshio import load_scan
 from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
+from avh.model.images import ImageEvaluation, ImageJudge
 from avh.model.losses import avh_loss
 from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
-from avh.model.truth import held_out_frames, novel_dataset, true_poses, truth_dataset
-from avh.storage import output_file, write_json
+from avh.model.truth import held_out_frames, novel_dataset, novel_poses, true_poses, truth_dataset
+from avh.render.raycast import Surface, textured
+from avh.storage import output_file, read_result, write_json, write_png
+from avh.synthetic.oracle import TruthOracle
 
 Predictor = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 METRICS = ("loss", "texture_loss", "displacement_loss", "psnr_db", "displacement_mm")
@@ -114,15 +124,19 @@ def pose_reach(train: MapsDataset) -> float:
     return distances.min(1).values.max().item() if len(train) > 1 else math.inf
 
 
-def compare(model: AVHNet, train: MapsDataset, held_out: MapsDataset) -> dict[str, dict[str, float]]:
-    """Metrics of the model and of both baselines on ``held_out``."""
+def predictors(model: AVHNet, train: MapsDataset) -> dict[str, Predictor]:
+    """The model and both baselines."""
     model.eval()
-    predictors = {
+    return {
         "model": model_predictor(model),
         "nearest_frame": nearest_frame(train),
         "mean_maps": mean_maps(train),
     }
-    return {name: evaluate(predict, held_out) for name, predict in predictors.items()}
+
+
+def compare(model: AVHNet, train: MapsDataset, held_out: MapsDataset) -> dict[str, dict[str, float]]:
+    """Metrics of the model and of both baselines on ``held_out``."""
+    return {name: evaluate(predict, held_out) for name, predict in predictors(model, train).items()}
 
 
 @dataclass
@@ -139,10 +153,18 @@ class EvaluateConfig:
     """Synthetic captures: held-out frames to compare with the truth (0: none)."""
     novel_poses: int = 48
     """Synthetic captures: poses of a fresh motion to compare with the truth (0: none)."""
+    image_poses: int = 16
+    """Image-space metrics: held-out frames, and on a synthetic capture novel poses, rendered (each at
+    most; 0: none)."""
+    image_cameras: int = 8
+    """Image-space metrics: cameras of the ring around the body (0: none)."""
+    image_size: int = 256
+    """Image-space metrics: the images' height in pixels (their width 3/4 of it)."""
 
     def __post_init__(self) -> None:
         checks.device(self)
-        checks.at_least(self, 0, "truth_frames", "novel_poses")
+        checks.at_least(self, 0, "truth_frames", "novel_poses", "image_poses", "image_cameras")
+        checks.at_least(self, 16, "image_size")
 
 
 @dataclass
@@ -160,6 +182,8 @@ class EvaluateResult:
     """Held-out frames against the truth: capture, gap, frames, metrics."""
     novel: dict[str, Any] = field(default_factory=dict)
     """Novel poses against the truth: capture, seed, poses, reach, metrics, within_reach, beyond_reach."""
+    images: dict[str, Any] = field(default_factory=dict)
+    """Image-space metrics: an :class:`~avh.model.images.ImageEvaluation` record (``from_record``)."""
 
 
 def run(config: EvaluateConfig) -> EvaluateResult:
@@ -186,26 +210,104 @@ def run(config: EvaluateConfig) -> EvaluateResult:
     splits = open_dataset(dataset)
     train, val = (downsample(d, model.resolution).to(where) for d in (splits.train, splits.val))
     result = EvaluateResult(str(dataset), splits.val_frames, model.resolution, compare(model, train, val))
-    if (
-        index.capture is not None
-        and Path(index.capture).is_dir()
-        and max(config.truth_frames, config.novel_poses) > 0
-    ):
-        capture = read_capture(index.capture)
-        if capture.has_ground_truth:
-            gap = SelectConfig.gap if index.gap is None else index.gap
-            result.truth, result.novel = against_truth(
-                model,
-                train,
-                splits.train_frames,
-                capture,
-                index.shape,
-                gap,
-                config.truth_frames,
-                config.novel_poses,
-            )
+    capture = read_capture(index.capture) if index.capture and Path(index.capture).is_dir() else None
+    gap = SelectConfig.gap if index.gap is None else index.gap
+    if capture is not None and capture.has_ground_truth and max(config.truth_frames, config.novel_poses) > 0:
+        result.truth, result.novel = against_truth(
+            model,
+            train,
+            splits.train_frames,
+            capture,
+            index.shape,
+            gap,
+            config.truth_frames,
+            config.novel_poses,
+        )
+    if capture is not None and min(config.image_poses, config.image_cameras) > 0:
+        judge = ImageJudge(
+            load_body(capture.body_model),
+            capture.shape if index.shape is None else index.shape,
+            model.resolution,
+            predictors(model, train),
+            config.image_cameras,
+            config.image_size,
+            where,
+        )
+        images = image_quality(judge, train, capture, dataset, index, gap, config.image_poses)
+        if judge.picture is not None:
+            write_png(run_dir / "images.png", judge.picture)
+            images.picture = "images.png"
+        result.images = asdict(images)
     write_json(run_dir / "metrics.json", asdict(result))
     return result
+
+
+def image_quality(
+    judge: ImageJudge,
+    train: MapsDataset,
+    capture: Capture,
+    dataset: Path,
+    index: DatasetIndex,
+    gap: int,
+    count: int,
+) -> ImageEvaluation:
+    """The image-space metrics (:mod:`avh.model.images`) of ``judge``'s predictors on up to ``count``
+    held-out frames (more than ``gap`` frames from every training frame, in a pose no training frame has)
+    and, on a synthetic capture, as many novel poses (those of the map metrics' fresh motion), those also
+    split by the training poses' reach (:func:`pose_reach`); the novel poses are judged first."""
+    sets = {}
+    if capture.has_ground_truth:
+        oracle = TruthOracle(capture)
+        poses, _ = novel_poses(oracle, capture, count)
+        for pose in poses:
+            judge.judge(pose, oracle.surface(pose))
+        near = pose_distances(train, torch.as_tensor(poses, device=train.pose.device)) <= pose_reach(train)
+        sets["novel"] = judge.scores()
+        for name, chosen in (("within_reach", near), ("beyond_reach", ~near)):
+            if chosen.any():
+                sets[name] = judge.scores(chosen.nonzero()[:, 0].tolist())
+        known = true_poses(capture)
+        truths: Iterator[tuple[np.ndarray, Surface]] = (
+            (known[f], oracle.surface(known[f]))
+            for f in held_out_frames(capture.frames, index.train.frames, gap, count, known)
+        )
+    else:
+        truths = scan_truths(capture, dataset, index, gap, count)
+    first = len(judge.sums)
+    for pose, truth in truths:
+        judge.judge(pose, truth)
+    if len(judge.sums) > first:
+        sets["held_out"] = judge.scores(range(first, len(judge.sums)))
+    return ImageEvaluation(
+        "true surface" if capture.has_ground_truth else "scans",
+        judge.cameras,
+        judge.height,
+        judge.width,
+        judge.seconds / max(len(judge.sums), 1),
+        sets,
+    )
+
+
+def scan_truths(
+    capture: Capture, dataset: Path, index: DatasetIndex, gap: int, count: int
+) -> Iterator[tuple[np.ndarray, Surface]]:
+    """(fitted pose, scan in that pose's root frame) of up to ``count`` held-out frames of a capture
+    without ground truth (chosen as :func:`held_out_frames` chooses), placed by the fits the dataset was
+    baked with (its ``bake.json``; without one, the capture's own); frames without such a fit are left
+    out."""
+    bake = dataset / "bake.json"
+    source = fit_source(capture.root, read_result(bake, BakeResult).fits if bake.is_file() else "provided")
+    fitted = {
+        f: source.fit(f)
+        for f in capture.frames
+        if f in capture.scans and f not in capture.broken_frames and source.path(f).is_file()
+    }
+    poses = {f: fit.pose for f, fit in fitted.items()}
+    poses |= dict(zip(index.train.frames, np.asarray(index.train.poses), strict=True))
+    for frame in held_out_frames(sorted(fitted), index.train.frames, gap, count, poses):
+        fit, scan = fitted[frame], load_scan(capture.scans[frame])
+        placed = Mesh(fit.to_root(scan.vertices), scan.faces, scan.uv, scan.uv_faces, scan.texture)
+        yield fit.pose, textured(placed)
 
 
 def against_truth(

@@ -84,15 +84,26 @@ def novel_dataset(
     resolution: int,
     shape: np.ndarray | None = None,
     seed: int | None = None,
+    oracle: TruthOracle | None = None,
 ) -> tuple[MapsDataset, int]:
-    """The true maps of ``count`` novel poses, and the seed they were drawn with: poses of a fresh
-    motion of the capture's performer (the built-in actions with ``seed``, by default the capture's
-    seed + 1), evenly spaced inside its frames in motion (not standing still). Their truth comes from the
-    capture's generator run again (:class:`~avh.synthetic.oracle.TruthOracle`), checked first against
-    the truth it stored."""
+    """The true maps of ``count`` novel poses (:func:`novel_poses`), and the seed they were drawn with;
+    ``oracle``: the capture's, if one is at hand."""
     capture = _synthetic(capture)
     body = load_body(capture.body_model)
-    oracle = TruthOracle(capture)
+    oracle = TruthOracle(capture) if oracle is None else oracle
+    poses, seed = novel_poses(oracle, capture, count, seed)
+    truths = [(pose, oracle.maps(pose, resolution)) for pose in poses]
+    return _maps(body, capture, truths, resolution, shape), seed
+
+
+def novel_poses(
+    oracle: TruthOracle, capture: Capture, count: int, seed: int | None = None
+) -> tuple[np.ndarray, int]:
+    """Up to ``count`` novel poses (N, 23, 3), and the seed they were drawn with: poses of a fresh motion
+    of the capture's performer (the built-in actions with ``seed``, by default the capture's seed + 1),
+    evenly spaced inside its frames in motion (not standing still). Their truth comes from the capture's
+    generator run again (:class:`~avh.synthetic.oracle.TruthOracle`), checked first against the truth
+    it stored."""
     known = true_poses(capture)
     moved = [f for f in capture.frames if np.abs(known[f]).max() > 0] or capture.frames
     oracle.check(capture, moved[0], known[moved[0]])
@@ -102,8 +113,7 @@ def novel_dataset(
     moving = 1 + np.flatnonzero(np.abs(np.diff(flat, axis=0)).max(1) > REPEAT_TOLERANCE)  # not standing still
     count = min(count, len(moving))
     picked = moving[np.linspace(0, len(moving) - 1, count + 2)[1:-1].round().astype(int)]  # not the ends
-    truths = [(poses[i], oracle.maps(poses[i], resolution)) for i in picked]
-    return _maps(body, capture, truths, resolution, shape), seed
+    return poses[picked], seed
 
 
 def _synthetic(capture: str | os.PathLike | Capture) -> Capture:

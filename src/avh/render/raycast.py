@@ -1,11 +1,14 @@
 """Ray-cast images of meshes: a pinhole camera, headlight Lambert shading, the mesh's own texture.
 
 Not a production renderer: it shows what a stage produced (scans, shadow meshes, synthesized avatars)
-with the same geometry engine the bake uses, on the CPU, in a fraction of a second per image.
+with the same geometry engine the bake uses, on the CPU, in a fraction of a second per image. For
+measuring, :func:`render_views` renders a :class:`Surface` (a mesh and the colour of its points, which
+need not be a texture map) from several cameras at once, as float images with their silhouettes.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,20 +58,107 @@ def framing_camera(
 ) -> Camera:
     """A camera in front of the mesh, turned ``azimuth`` degrees about the up axis and raised
     ``elevation`` degrees, as close as it can be with the whole mesh in frame (``margin`` to spare)."""
+    return ring_cameras(vertices, up_axis, [azimuth], elevation, fov, width, height, margin)[0]
+
+
+def ring_cameras(
+    vertices: np.ndarray,
+    up_axis: str,
+    azimuths: Sequence[float],
+    elevation: float = 5.0,
+    fov: float = 30.0,
+    width: int = 256,
+    height: int = 256,
+    margin: float = 1.05,
+) -> list[Camera]:
+    """Cameras around the mesh at ``azimuths`` (degrees about the up axis, 0 in front), raised
+    ``elevation`` degrees, all looking at the centre of its bounding box from one distance: the nearest
+    at which every camera has the whole mesh in frame (``margin`` to spare)."""
     up = np.eye(3)[{"x": 0, "y": 1, "z": 2}[up_axis]]
     centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
     front = FRONT.get(up_axis, np.array([0.0, -1.0, 0.0]))
     side = np.cross(up, front)
-    az, el = np.radians(azimuth), np.radians(elevation)
-    view = np.cos(el) * (np.cos(az) * front + np.sin(az) * side) + np.sin(el) * up
-    right = normalize(np.cross(-view, up))
-    cam_up = np.cross(right, -view)
+    el = np.radians(elevation)
     rel = vertices - centre
     tan_v = np.tan(np.radians(fov) / 2) / margin
     tan_h = tan_v * width / height
-    # the nearest distance at which every vertex projects inside the frame
-    distance = np.max(rel @ view + np.maximum(np.abs(rel @ right) / tan_h, np.abs(rel @ cam_up) / tan_v))
-    return Camera(eye=centre + distance * view, target=centre, up=up, fov=fov, width=width, height=height)
+    views, distance = [], 0.0
+    for az in np.radians(np.asarray(azimuths, np.float64)):
+        view = np.cos(el) * (np.cos(az) * front + np.sin(az) * side) + np.sin(el) * up
+        right = normalize(np.cross(-view, up))
+        cam_up = np.cross(right, -view)
+        # the nearest distance at which every vertex projects inside the frame
+        reach = rel @ view + np.maximum(np.abs(rel @ right) / tan_h, np.abs(rel @ cam_up) / tan_v)
+        views.append(view)
+        distance = max(distance, float(reach.max()))
+    return [
+        Camera(eye=centre + distance * view, target=centre, up=up, fov=fov, width=width, height=height)
+        for view in views
+    ]
+
+
+ColourAt = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""The colour of surface points given as (face (N,), barycentric weights (N, 3)): (N, 3) float in [0, 1]."""
+
+
+@dataclass
+class Surface:
+    """A triangle mesh and the colour of each of its points."""
+
+    vertices: np.ndarray
+    """(V, 3) float32."""
+    faces: np.ndarray
+    """(F, 3) int64."""
+    colour: ColourAt
+
+
+def textured(mesh: Mesh) -> Surface:
+    """``mesh`` as a :class:`Surface`: its texture or vertex colours at each point (grey without)."""
+
+    def colour(face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        return surface_colors(mesh, face, bary).astype(np.float32) / 255
+
+    return Surface(mesh.vertices, mesh.faces, colour)
+
+
+def _headlight(
+    vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray, dirs: np.ndarray
+) -> np.ndarray:
+    """(N,) Lambert shading of hits on faces ``face`` at ``bary`` by a light at the camera (ray ``dirs``),
+    from the interpolated vertex normals: 0.25 + 0.75 |cos|."""
+    normals = vertex_normals(vertices.astype(np.float32), faces)
+    n = normalize(np.einsum("nk,nkc->nc", bary, normals[faces[face]]))
+    return 0.25 + 0.75 * np.abs(np.einsum("nc,nc->n", n, dirs))
+
+
+@dataclass
+class Rig:
+    """Cameras of one image size and their rays, made once to render several surfaces alike."""
+
+    cameras: list[Camera]
+    origins: np.ndarray
+    """(K·H·W, 3) the rays of every camera in turn."""
+    dirs: np.ndarray
+
+    @classmethod
+    def of(cls, cameras: Sequence[Camera]) -> Rig:
+        if len({(c.height, c.width) for c in cameras}) != 1:
+            raise ValueError("a rig's cameras have one image size")
+        rays = [c.rays() for c in cameras]
+        return cls(list(cameras), np.concatenate([o for o, _ in rays]), np.concatenate([d for _, d in rays]))
+
+
+def render_views(surface: Surface, rig: Rig, background: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(K, H, W, 3) float32 images in [0, 1] of ``surface`` from the K cameras of ``rig``, shaded as
+    :func:`render` shades, ``background`` where no ray hits; and (K, H, W) bool silhouettes."""
+    hits = RayEngine(surface.vertices, surface.faces).cast(rig.origins, rig.dirs)
+    hit = hits.hit
+    face, bary = hits.face[hit], hits.bary[hit]
+    shade = _headlight(surface.vertices, surface.faces, face, bary, rig.dirs[hit])
+    images = np.full((len(rig.dirs), 3), background, np.float32)
+    images[hit] = np.clip(surface.colour(face, bary) * shade[:, None], 0, 1)
+    shape = (len(rig.cameras), rig.cameras[0].height, rig.cameras[0].width)
+    return images.reshape(*shape, 3), hit.reshape(shape)
 
 
 def render(
@@ -84,9 +174,7 @@ def render(
     image = np.full((camera.height * camera.width, 3), background, np.uint8)
     hit = hits.hit
     face, bary = hits.face[hit], hits.bary[hit]
-    normals = vertex_normals(mesh.vertices.astype(np.float32), mesh.faces)
-    n = normalize(np.einsum("nk,nkc->nc", bary, normals[mesh.faces[face]]))
-    shade = 0.25 + 0.75 * np.abs(np.einsum("nc,nc->n", n, dirs[hit]))
+    shade = _headlight(mesh.vertices, mesh.faces, face, bary, dirs[hit])
     if mesh.has_texture or mesh.has_colors:
         albedo = surface_colors(mesh, face, bary).astype(np.float32)
     else:

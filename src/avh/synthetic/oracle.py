@@ -1,9 +1,9 @@
 """The truth oracle: the narrow interface through which evaluation reaches the synthetic performer.
 
-:class:`TruthOracle` answers three questions about a synthetic capture's performer, and nothing else:
-the true maps of any pose (:meth:`~TruthOracle.maps`), a fresh motion of the same performer
-(:meth:`~TruthOracle.motion`), and whether this version of avh still makes the capture's stored truth
-(:meth:`~TruthOracle.check`).
+:class:`TruthOracle` answers four questions about a synthetic capture's performer, and nothing else:
+the true maps of any pose (:meth:`~TruthOracle.maps`), its true textured surface in any pose
+(:meth:`~TruthOracle.surface`), a fresh motion of the same performer (:meth:`~TruthOracle.motion`), and
+whether this version of avh still makes the capture's stored truth (:meth:`~TruthOracle.check`).
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ from avh.body.anny import AnnyBody
 from avh.capture.layout import Capture
 from avh.capture.truth import Truth, resample_truth
 from avh.errors import AvhError
+from avh.render.raycast import Surface
 from avh.storage import read_exr, read_json
 from avh.synthetic.motion import SynthMotion, synthesize_motion
-from avh.synthetic.performer import GroundTruth, Performer
+from avh.synthetic.performer import GroundTruth, Performer, barycentric_matrix
 
 
 class TruthOracle:
@@ -44,6 +45,20 @@ class TruthOracle:
         position, texture = self.ground_truth.maps(self.performer.truth(np.asarray(pose, np.float32)))
         colour = texture.astype(np.float32) / 255.0
         return resample_truth(colour, position, self.ground_truth.valid, resolution)
+
+    def surface(self, pose: np.ndarray) -> Surface:
+        """The true textured surface in ``pose`` (23, 3), in its posed root frame: the performer's dense
+        clothed surface, each point coloured as the scans are (its procedural colour times the pose's
+        wrinkle shading), exactly at the point rather than from a texture map."""
+        truth = self.performer.truth(np.asarray(pose, np.float32))
+        faces = self.performer.dense_faces
+        n = len(truth.cloth)
+
+        def colour(face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+            weights = barycentric_matrix(faces[face], bary, n)
+            return np.clip(self.performer.colour(weights, truth.shade), 0.0, 1.0).astype(np.float32)
+
+        return Surface(truth.cloth, faces, colour)
 
     def motion(self, frames: int, seed: int) -> SynthMotion:
         """The built-in actions over ``frames`` frames, drawn with ``seed``."""
