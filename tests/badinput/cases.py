@@ -621,7 +621,17 @@ def _run_cases(stage: str, command: str, which: tuple[str, ...]) -> list[tuple]:
 
 
 EVALUATE = (
-    _options("evaluate {run}", [("--device", "tpu"), ("--truth-frames", "-1"), ("--novel-poses", "-1")])
+    _options(
+        "evaluate {run}",
+        [
+            ("--device", "tpu"),
+            ("--truth-frames", "-1"),
+            ("--novel-poses", "-1"),
+            ("--image-poses", "-1"),
+            ("--image-cameras", "-2"),
+            ("--image-size", "8"),
+        ],
+    )
     + _run_cases(
         "evaluate",
         "evaluate {v}",
