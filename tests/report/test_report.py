@@ -14,7 +14,9 @@ from avh.errors import AvhError
 from avh.model.data import smooth_maps
 from avh.model.evaluate import mean_maps
 from avh.report.figures import comparison, training_curves
-from avh.report.page import ReportConfig, figure, metrics_table, run
+from avh.model.images import ImageEvaluation, ImageScores, ImageSet
+from avh.report.page import ReportConfig, figure, images_part, metrics_table, run
+from avh.storage import write_png
 
 
 def test_figures_are_inline_pngs_in_rgb_order():
@@ -36,6 +38,23 @@ def test_metrics_table_marks_the_best_of_each_column():
     assert "<b>30.00</b>" in html and "<b>2.40</b>" in html
     assert "<b>29.00</b>" not in html and "<b>2.50</b>" not in html
     assert "nearest frame" in html
+
+
+def test_the_image_metrics_are_a_table_and_a_picture_row(tmp_path):
+    scores = {
+        "model": ImageScores(psnr_db=24.5, ssim=0.91, iou=0.97),
+        "mean_maps": ImageScores(psnr_db=23.0, ssim=0.93, iou=0.96),
+    }
+    sets = {"novel": ImageSet(4, scores), "held_out": ImageSet(3, scores)}
+    write_png(tmp_path / "images.png", np.zeros((32, 96, 3), np.uint8))
+    record = dataclasses.asdict(ImageEvaluation("true surface", 8, 32, 24, 1.5, sets, "images.png"))
+    html = "".join(images_part(tmp_path, record))
+    assert html.index("held-out frames (3)") < html.index("novel poses (4)")  # the table's order
+    assert html.count("<b>24.50</b>") == 2 and html.count("<b>0.9300</b>") == 2 and "<b>23.00</b>" not in html
+    assert "8 cameras" in html and "24×32 pixels" in html and "the true surface in the pose" in html
+    assert html.count("<img") == 1 and "truth | model | nearest frame | mean maps" in html
+    with pytest.raises(AvhError, match="metrics.json: not the record avh writes"):
+        images_part(tmp_path, {**record, "sets": {"novel": {"poses": 4}}})
 
 
 def test_training_curves_plot_the_log(tiny_run):

@@ -2,9 +2,10 @@
 
 Sections, each shown when its files exist: the capture (contact sheet), the fits (error against the
 truth), the bake (frames, failures, quality against the truth), the selection figures, training (curves),
-the evaluation tables of ``RUN/metrics.json``, a visual comparison of the avatar with the truth and both
-baselines in novel poses, the animated poses, and the real-time package. The run's ``config.json``
-leads to its dataset, whose ``bake.json`` leads to the capture and the fits.
+the evaluation tables of ``RUN/metrics.json`` (the maps, and image space with its picture row), a visual
+comparison of the avatar with the truth and both baselines in novel poses, the animated poses, and the
+real-time package. The run's ``config.json`` leads to its dataset, whose ``bake.json`` leads to the
+capture and the fits.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from avh.capture.ingest import ImportResult
 from avh.dataset.index import DatasetIndex, read_index
 from avh.errors import AvhError
 from avh.model.evaluate import EvaluateResult
+from avh.model.images import ImageEvaluation, ImageSet
 from avh.model.train import run_dataset
 from avh.storage import atomic_path, output_file, read_json, read_result
 
@@ -97,6 +99,61 @@ def metrics_table(metrics: dict[str, dict[str, float]]) -> str:
         mm = Html(f"<b>{mm}</b>") if m["displacement_mm"] == best_mm else mm
         rows.append([name.replace("_", " "), psnr, mm, f"{m['loss']:.3e}"])
     return table(["predictor", "texture PSNR (dB)", "displacement error (mm)", "loss"], rows)
+
+
+IMAGE_SETS = {
+    "held_out": "held-out frames",
+    "novel": "novel poses",
+    "within_reach": "novel, within reach",
+    "beyond_reach": "novel, beyond reach",
+}
+"""The image-space sets of poses, in the order the table shows them, and their names there."""
+
+
+def images_table(sets: dict[str, ImageSet]) -> str:
+    """Sets of poses × predictors: image-space PSNR, SSIM and silhouette IoU, the best of each set in
+    bold."""
+    rows: list[list[Any]] = []
+    for key, label in IMAGE_SETS.items():
+        if key not in sets:
+            continue
+        scores = sets[key].scores
+        best = {
+            column: max(getattr(s, column) for s in scores.values()) for column in ("psnr_db", "ssim", "iou")
+        }
+        for name, s in scores.items():
+            cells: list[Any] = [f"{label} ({sets[key].poses})", name.replace("_", " ")]
+            for column, text in (
+                ("psnr_db", f"{s.psnr_db:.2f}"),
+                ("ssim", f"{s.ssim:.4f}"),
+                ("iou", f"{s.iou:.4f}"),
+            ):
+                cells.append(Html(f"<b>{text}</b>") if getattr(s, column) == best[column] else text)
+            rows.append(cells)
+    return table(["poses", "predictor", "PSNR (dB)", "SSIM", "silhouette IoU"], rows)
+
+
+def images_part(run: Path, record: dict[str, Any]) -> list[str]:
+    """The image-space metrics of ``metrics.json``: what was rendered, the table, the picture row."""
+    with reading(run / "metrics.json"):
+        images = ImageEvaluation.from_record(record)
+    truth = (
+        "the true surface in the pose" if images.truth == "true surface" else "the scan in its fitted pose"
+    )
+    parts = [
+        _p(
+            f"Image space: the avatar of each predictor and the truth ({truth}) rendered from a ring of "
+            f"{images.cameras} cameras around the body ({images.width}×{images.height} pixels, lit from the "
+            "camera); PSNR and SSIM inside the union of the two silhouettes, and the silhouettes' IoU, "
+            f"pooled over the cameras ({images.seconds_per_pose:.1f} s per pose):"
+        ),
+        images_table(images.sets),
+    ]
+    if images.picture is not None and (run / images.picture).is_file():
+        parts.append(
+            figure(run / images.picture, "truth | model | nearest frame | mean maps: first pose, front")
+        )
+    return parts
 
 
 def _section(title: str, *parts: str) -> str:
@@ -217,7 +274,7 @@ def training_section(run: Path, config: dict) -> str:
     return _section("Training", *parts)
 
 
-def evaluation_section(evaluation: EvaluateResult) -> str:
+def evaluation_section(evaluation: EvaluateResult, run: Path) -> str:
     parts = [
         _p(f"Validation frames {evaluation.frames}, against their baked maps:"),
         metrics_table(evaluation.metrics),
@@ -249,6 +306,8 @@ def evaluation_section(evaluation: EvaluateResult) -> str:
                     ),
                     metrics_table(novel[key]["metrics"]),
                 ]
+    if evaluation.images:
+        parts += images_part(run, evaluation.images)
     return _section("Evaluation", *parts)
 
 
@@ -377,7 +436,7 @@ def run(config: ReportConfig) -> Path:
         parts.append(_section("Evaluation", _p(f"no {metrics}: run `avh evaluate {run}`.")))
     else:
         evaluation = read_result(metrics, EvaluateResult)
-        parts.append(evaluation_section(evaluation))
+        parts.append(evaluation_section(evaluation, run))
         if evaluation.novel and compared > 0 and capture_dir is not None:
             parts.append(comparison_section(run, dataset, capture_dir, compared, evaluation.novel["seed"]))
     if animation is not None:
