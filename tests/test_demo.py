@@ -29,6 +29,7 @@ TINY_PRESET = {
     "select": {"train": 4, "val": 2, "gap": 1},
     "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32, "base": "mean"},
     "train": {"epochs": 2, "batch_size": 4, "progress": False, "tensorboard": False},
+    "evaluate": {"image_poses": 2, "image_cameras": 2, "image_size": 32},
 }
 
 

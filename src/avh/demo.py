@@ -95,7 +95,7 @@ def run(config: DemoConfig) -> DemoResult:
     clock.lap("train")
 
     log.info("4/5 evaluation and the avatar package (ONNX, skinned GLB)")
-    evaluation = evaluate.run(evaluate.EvaluateConfig(out / "run"))
+    evaluation = evaluate.run(stage_config(evaluate.EvaluateConfig, "evaluate", preset, run=out / "run"))
     package.run(package.PackageConfig(out / "run", out / "avatar", motion=capture.root / "fits"))
     clock.lap("evaluate_export")
     log.info("%s", evaluate.report(evaluation))
