@@ -127,7 +127,11 @@ def _evaluate(run, dataset=None):
     result = evaluate.run(config)
     written = read_json(run / "metrics.json")
     assert written["images"] == json.loads(json.dumps(result.images))
-    return ImageEvaluation.from_record(written["images"])
+    images = ImageEvaluation.from_record(written["images"])
+    table = evaluate.report(result).split("image space against the ")[1]
+    assert "| poses | model | nearest_frame | mean_maps |" in table
+    assert all(f"| {name} ({s.poses}) | " in table for name, s in images.sets.items())
+    return images
 
 
 def _check_scores(images: ImageEvaluation, name: str):

@@ -13,8 +13,8 @@ from avh.cli import app
 from avh.errors import AvhError
 from avh.model.data import smooth_maps
 from avh.model.evaluate import mean_maps
-from avh.report.figures import comparison, training_curves
 from avh.model.images import ImageEvaluation, ImageScores, ImageSet
+from avh.report.figures import comparison, training_curves
 from avh.report.page import ReportConfig, figure, images_part, metrics_table, run
 from avh.storage import write_png
 

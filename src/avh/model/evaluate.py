@@ -366,6 +366,23 @@ def markdown_table(metrics: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+def images_markdown(images: ImageEvaluation) -> str:
+    """The image-space metrics as a Markdown table: sets of poses × predictors."""
+    names = list(next(iter(images.sets.values())).scores) if images.sets else []
+    lines = [
+        f"image space against the {'true surface' if images.truth == 'true surface' else 'scans'}: "
+        f"{images.cameras} cameras, {images.width}×{images.height}, {images.seconds_per_pose:.1f} s per "
+        "pose; PSNR (dB) / SSIM inside the union of the silhouettes / silhouette IoU",
+        "",
+        "| poses | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for key, s in images.sets.items():
+        cells = (f"{m.psnr_db:.2f} / {m.ssim:.4f} / {m.iou:.4f}" for m in s.scores.values())
+        lines.append(f"| {key} ({s.poses}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def report(result: EvaluateResult) -> str:
     """The evaluation as Markdown: validation frames, then the truth when there is one."""
     text = f"validation frames {result.frames} (baked maps)\n\n{markdown_table(result.metrics)}"
@@ -388,4 +405,6 @@ def report(result: EvaluateResult) -> str:
                     f"({novel['reach']:.3f}: the farthest any training pose is from its nearest other)\n\n"
                     f"{markdown_table(novel[name]['metrics'])}"
                 )
+    if result.images:
+        text += "\n\n" + images_markdown(ImageEvaluation.from_record(result.images))
     return text
