@@ -12,6 +12,7 @@ held-out frames and novel poses, on a real one the scans of held-out frames in t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
@@ -29,7 +30,6 @@ from avh.capture.layout import Capture, read_capture
 from avh.dataset.index import DatasetIndex, read_index
 from avh.dataset.select import SelectConfig
 from avh.errors import AvhError
-from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import load_scan
 from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
 from avh.model.images import ImageEvaluation, ImageJudge
@@ -306,8 +306,7 @@ def scan_truths(
     poses |= dict(zip(index.train.frames, np.asarray(index.train.poses), strict=True))
     for frame in held_out_frames(sorted(fitted), index.train.frames, gap, count, poses):
         fit, scan = fitted[frame], load_scan(capture.scans[frame])
-        placed = Mesh(fit.to_root(scan.vertices), scan.faces, scan.uv, scan.uv_faces, scan.texture)
-        yield fit.pose, textured(placed)
+        yield fit.pose, textured(dataclasses.replace(scan, vertices=fit.to_root(scan.vertices)))
 
 
 def against_truth(
