@@ -4,10 +4,11 @@ ground truth of held-out frames. Prints one table row per predictor and run.
 
     PYTHONPATH=src python benchmarks/train_synthetic.py --capture CAPTURE [--fits provided|true|refined]
         [--train 60 --val 10 --gap 3] [--epochs N] [--bases constant,mean] [--out DIR]
-        [--bake-res 256] [--model-res 128] [--truth-frames 48] [--novel-poses 48]
+        [--bake-res 256] [--model-res 128] [--truth-frames 48] [--novel-poses 48] [--image-poses 16]
 
 Defaults are the ``cpu`` preset's (256² bake, 128² network, fc 16, latent 128, 150 epochs, fits refined
-on demand as in the demo) and ``avh evaluate``'s (48 held-out frames, 48 novel poses).
+on demand as in the demo) and ``avh evaluate``'s (48 held-out frames, 48 novel poses, 16 + 16 poses in
+image space: in each run's ``metrics.json``, not in the table).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ def main() -> None:
     parser.add_argument("--model-res", type=int, default=None, help="default: the cpu preset's")
     parser.add_argument("--truth-frames", type=int, default=None, help="default: avh evaluate's")
     parser.add_argument("--novel-poses", type=int, default=None, help="default: avh evaluate's")
+    parser.add_argument("--image-poses", type=int, default=None, help="default: avh evaluate's")
     args = parser.parse_args()
 
     bake = args.out / f"bake_{args.fits}_{args.train}"
@@ -99,6 +101,7 @@ def main() -> None:
                 run=run,
                 truth_frames=args.truth_frames,
                 novel_poses=args.novel_poses,
+                image_poses=args.image_poses,
             )
         )
         for name, val in metrics.metrics.items():

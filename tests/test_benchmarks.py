@@ -237,7 +237,7 @@ def test_train_synthetic(tiny_capture, tmp_path):
     """The true fits (refining on demand is fit_synthetic's), the mean base, one epoch at 32²."""
     args = ["--capture", tiny_capture[0], "--out", tmp_path, "--fits", "true", "--train", 2, "--val", 1]
     args += ["--gap", 0, "--epochs", 1, "--bases", "mean", "--workers", 1, "--bake-res", 32]
-    args += ["--model-res", 32, "--truth-frames", 1, "--novel-poses", 2]
+    args += ["--model-res", 32, "--truth-frames", 1, "--novel-poses", 2, "--image-poses", 0]
     stdout = bench("train_synthetic.py", *args)
     assert re.search(r"^fit/bake/selection: \d+ s \(2 \+ 1 frames, gap 0, true fits\)$", stdout, re.M)
     [rows] = tables(stdout)
