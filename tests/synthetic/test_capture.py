@@ -189,3 +189,43 @@ def test_contact_sheet_picks_preferred_frames_then_spreads():
     picks = pick_frames(list(range(100)), 4, [50, 7, 7, 500])
     assert len(picks) == 4 and {7, 50} <= set(picks) and min(np.diff(picks)) >= 10
     assert pick_frames(list(range(3)), 6) == [0, 1, 2]
+
+
+def _plan_digest(plan):
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in plan.fits:
+        for a in (f.pose, f.global_rotation, f.translation):
+            h.update(np.ascontiguousarray(a, np.float32).tobytes())
+    h.update(plan.fit_shape.tobytes())
+    return h.hexdigest()[:16]
+
+
+def test_fit_noise_scales_the_provided_fits_errors_and_keeps_the_default(anny_body, tmp_path):
+    from avh.fit.refine import joint_angle_error_deg
+    from avh.synthetic.capture import plan_capture
+    from avh.synthetic.performer import Performer
+
+    performer = Performer(anny_body, 1)
+    plans = {
+        noise: plan_capture(
+            anny_body, performer, SynthConfig(out=tmp_path, frames=6, seed=3, fit_noise=noise), None
+        )
+        for noise in (0.0, 0.5, 1.5)
+    }
+    # the default (0.5°) is what the capture made before --fit-noise existed, to the bit
+    assert (
+        _plan_digest(plan_capture(anny_body, performer, SynthConfig(out=tmp_path, frames=6, seed=3), None))
+        == "0d6871705fc48cb4"
+    )
+    errors = {
+        noise: np.mean(
+            [joint_angle_error_deg(f.pose, t.pose) for f, t in zip(p.fits, p.truth_fits, strict=True)]
+        )
+        for noise, p in plans.items()
+    }
+    assert errors[0.0] < 1e-3
+    assert 2.5 < errors[1.5] / errors[0.5] < 3.5  # the angle error scales with σ
+    with pytest.raises(Exception, match="fit_noise"):
+        SynthConfig(out=tmp_path, fit_noise=-1.0)

@@ -46,10 +46,11 @@ log = logging.getLogger("avh")
 
 SCAN_NOISE = 0.0003
 """Standard deviation (metres, per axis) of the scans' vertex noise."""
-FIT_ROTATION_NOISE = np.radians(0.5)
-"""Per-frame and per-joint-bias standard deviation of the provided fits' joint rotations. Errors add up
-along the kinematic chains: at 0.5° the fitted body lies a median ~10 mm from the scan (4.7 mm with the
-true fit, the clothes' offset), as a fit with a scan-distance term does; 1.5° gave 20–50 mm."""
+FIT_ROTATION_NOISE_DEG = 0.5
+"""Default per-frame and per-joint-bias standard deviation (degrees) of the provided fits' joint
+rotations. Errors add up along the kinematic chains: at 0.5° the fitted body lies a median ~10 mm from the
+scan (4.7 mm with the true fit, the clothes' offset), as a fit with a scan-distance term does; 1.5° gave
+20–50 mm (``--fit-noise 1.5``: a harder, realistic performer)."""
 FIT_GLOBAL_NOISE = np.radians(0.3)
 FIT_TRANSLATION_NOISE = 0.002
 FIT_SHAPE_NOISE = 0.003
@@ -67,6 +68,9 @@ class SynthConfig:
     """Number of frames (25 fps)."""
     seed: int = 0
     """Seed of everything random: motion, remeshing, holes, noise, broken frames, fit errors."""
+    fit_noise: float = FIT_ROTATION_NOISE_DEG
+    """Standard deviation (degrees) of the provided fits' joint rotation errors, per frame and as a
+    per-joint bias (real fits are often worse than the default)."""
     motion: Path | None = None
     """A motion (AMASS .npz, EasyMocap JSON or BVH) to retarget instead of the built-in actions."""
     motion_options: MotionOptions = field(default_factory=MotionOptions)
@@ -95,7 +99,7 @@ class SynthConfig:
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.at_least(self, 1, "frames", "segment_length", "broken_every")
-        checks.at_least(self, 0, "seed")
+        checks.at_least(self, 0, "seed", "fit_noise")
         checks.at_least(self, 8, "gt_res")
         checks.within(self, 64, 16384, "atlas_res")
         checks.at_least(self, MIN_TRIANGLES, "triangles")
@@ -138,10 +142,11 @@ def plan_capture(body: AnnyBody, performer: Performer, config: SynthConfig, smpl
         FrameFit(motion.poses[f], motion.global_rotation[f], motion.translation[f], 1.0) for f in range(n)
     ]
     rng = np.random.default_rng([config.seed, 2])
-    bias = rng.normal(0.0, FIT_ROTATION_NOISE, (23, 3))
+    sigma = np.radians(config.fit_noise)
+    bias = rng.normal(0.0, sigma, (23, 3))
     fits = []
     for fit in truth:
-        noise = bias + rng.normal(0.0, FIT_ROTATION_NOISE, (23, 3))
+        noise = bias + rng.normal(0.0, sigma, (23, 3))
         pose = roma.rotmat_to_rotvec(
             roma.rotvec_to_rotmat(torch.as_tensor(noise))
             @ roma.rotvec_to_rotmat(torch.as_tensor(fit.pose, dtype=torch.float64))
