@@ -13,7 +13,15 @@ from avh.dataset.select import SelectConfig
 from avh.errors import AvhError
 from avh.model.data import open_dataset
 
-FILES = ["texture.png", "displacement.exr", "confidence.exr", "visibility_w.exr", "valid.png", "stats.json"]
+FILES = [
+    "texture.png",
+    "displacement.exr",
+    "confidence.exr",
+    "visibility_w.exr",
+    "valid.png",
+    "stats.json",
+    "truth_error.exr",
+]
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +53,11 @@ def test_ground_truth_metrics_with_the_true_fits(baked):
     # the bake's surface points land on the true clothed surface (the true fits isolate the bake)
     assert overall["surface_error_mean_mm"] < 1.5 and overall["surface_error_p95_mm"] < 5.0
     assert overall["coverage"] > 0.6 and overall["psnr_confident_db"] > 18
+    # the error's parts: each below the whole, per region, and the frames' common part and the rest
+    assert overall["surface_error_normal_mm"] < overall["surface_error_mean_mm"]
+    assert overall["surface_error_tangential_mm"] < overall["surface_error_mean_mm"]
+    assert {"surface_error_tangential_mm_arms", "surface_error_normal_mm_legs"} <= set(overall)
+    assert 0 < overall["common_tangential_mm"] and 0 < overall["per_frame_normal_mm"]
 
 
 def test_provided_fits_carry_the_fitting_error(baked, tmp_path):

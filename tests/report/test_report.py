@@ -169,3 +169,15 @@ def test_hostile_names_in_paths_and_reasons_reach_the_page_escaped(tiny_run, tmp
     assert "<script>" not in page and "<img src=x" not in page and "onerror=alert(1)>" not in page
     assert page.count("&lt;img src=x onerror=alert(1)&gt;") >= 4  # run, dataset, reason, package, file
     assert "&lt;script&gt;alert(2)&lt;/script&gt;" in page
+
+
+def test_the_bakes_error_maps_show_where_the_error_is(tmp_path):
+    from avh.bake.maps import frame_dir, write_truth_error
+    from avh.report.page import truth_error_figures
+
+    assert truth_error_figures(tmp_path, [0, 1]) == ""  # no frame measured against a truth
+    local = np.full((8, 8, 3), np.nan, np.float32)
+    local[2:6, 2:6] = [3.0, 4.0, 1.0]
+    write_truth_error(frame_dir(tmp_path, 0), local)
+    page = truth_error_figures(tmp_path, [0, 1])
+    assert page.count("<img") == 2 and "tangential" in page and "over 1 frames" in page

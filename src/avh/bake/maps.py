@@ -8,6 +8,8 @@ confidence.exr      (R, R) float32 κ in [0, 1]
 visibility_w.exr    (R, R) float32 w, the registered body's visibility
 valid.png           (R, R) 255 inside the UV layout
 stats.json          a bake's statistics, written last: it marks the frame done
+truth_error.exr     (R, R, 3) float32 a bake's error against a synthetic capture's truth, mm, in each
+                    texel's surface frame (t_u, t_v, n); NaN where not measured (avh.bake.metrics)
 ```
 Images have row 0 at the top (texel (i, j) at u = (j + ½)/R, v = 1 − (i + ½)/R).
 """
@@ -33,6 +35,7 @@ FILES = {
 }
 """Each map's file in a frame folder."""
 STATS = "stats.json"
+TRUTH_ERROR = "truth_error.exr"
 
 
 @dataclass
@@ -97,8 +100,19 @@ def write_frame(folder: str | os.PathLike, maps: FrameMaps, config: dict[str, An
 
 def remove_maps(folder: str | os.PathLike) -> None:
     """Remove every map file of a frame folder (a frame that failed keeps none of an earlier bake's)."""
-    for name in FILES.values():
+    for name in (*FILES.values(), TRUTH_ERROR):
         (Path(folder) / name).unlink(missing_ok=True)
+
+
+def write_truth_error(folder: str | os.PathLike, local_mm: np.ndarray) -> None:
+    """Write a frame's local error map against the truth (:func:`avh.bake.metrics.local_error`)."""
+    write_exr(Path(folder) / TRUTH_ERROR, np.asarray(local_mm, np.float32))
+
+
+def read_truth_error(folder: str | os.PathLike) -> np.ndarray | None:
+    """A frame's local error map against the truth, None if the frame has none."""
+    path = Path(folder) / TRUTH_ERROR
+    return read_exr(path) if path.is_file() else None
 
 
 def read_maps(folder: str | os.PathLike, resolution: int) -> dict[str, np.ndarray]:

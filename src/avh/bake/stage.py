@@ -33,10 +33,12 @@ import torch
 
 from avh import checks
 from avh.bake.frame import BakeConfig, BakeError, BakeLayout, bake_frame, prepare_layout
-from avh.bake.maps import STATS, frame_dir, remove_maps, write_frame
-from avh.bake.metrics import frame_metrics, summarize
+from avh.bake.maps import STATS, frame_dir, read_truth_error, remove_maps, write_frame, write_truth_error
+from avh.bake.metrics import common_offset, frame_metrics, summarize, surface_frames
 from avh.body import BodyModel, load_body
 from avh.body.fit import posed_root
+from avh.body.regions import NAMES as REGION_NAMES
+from avh.body.regions import vertex_regions
 from avh.capture.fits import FitSource, TrueFits, fit_source
 from avh.capture.layout import Capture, fit_record, frame_name, read_capture
 from avh.capture.truth import load_truth
@@ -97,7 +99,8 @@ class BakeResult:
     mean_seconds: float | None
     truth: dict[str, float] = field(default_factory=dict)
     """Means over the frames of the figures against the ground truth (synthetic captures; per frame in
-    ``metrics.json``)."""
+    ``metrics.json``), and the split of the surface error into what every frame shares and the rest
+    (``common_*``, ``per_frame_*``: :func:`~avh.bake.metrics.common_offset`)."""
 
 
 class FrameBaker:
@@ -126,6 +129,7 @@ class FrameBaker:
         self.settings = digest(bake_settings(capture_dir, fits, config))
         truth = self.capture.ground_truth_dir() / "fits"
         self.true_fits = TrueFits(truth) if self.capture.has_ground_truth else None
+        self.regions = vertex_regions(self.body)
         rest = posed_root(self.body, self.shape, np.zeros((len(self.body.pose_joints), 3), np.float32))
         self.layout: BakeLayout = prepare_layout(
             Mesh(rest, self.body.faces, self.body.uv, self.body.uv_faces), config, self.body.valid_faces
@@ -191,9 +195,14 @@ class FrameBaker:
                 truth.position = fit.to_root(self.true_fits.fit(frame).to_world(truth.position))
             tm = self.layout.texels
             shadow_points = tm.image(tm.sample(shadow))
-            maps.stats["truth"] = frame_metrics(
-                maps.texture, maps.displacement, maps.confidence, maps.valid, shadow_points, truth
+            axes = surface_frames(
+                shadow, self.body.faces, self.body.uv, self.body.uv_faces, tm, self.regions, REGION_NAMES
             )
+            maps.stats["truth"], local = frame_metrics(
+                maps.texture, maps.displacement, maps.confidence, maps.valid, shadow_points, truth, axes
+            )
+            assert local is not None  # with the surface frames
+            write_truth_error(self.frame_dir(frame), local)
         maps.stats["inputs"] = inputs
         write_frame(self.frame_dir(frame), maps, asdict(self.config))
         return maps.stats
@@ -228,6 +237,13 @@ def write_summary(baker: FrameBaker, stats: dict[int, dict[str, Any]]) -> BakeRe
     the per-frame figures against the truth, when there is one)."""
     good = [s for s in stats.values() if s.get("ok")]
     truth = {f: s["truth"] for f, s in stats.items() if "truth" in s}
+
+    def local_maps() -> Iterator[np.ndarray]:
+        for f in truth:
+            local = read_truth_error(baker.frame_dir(f))
+            if local is not None:
+                yield local
+
     result = BakeResult(
         capture=str(baker.capture.root.resolve()),
         body_model=baker.capture.body_model,
@@ -237,7 +253,7 @@ def write_summary(baker: FrameBaker, stats: dict[int, dict[str, Any]]) -> BakeRe
         failed={f: s["reason"] for f, s in stats.items() if not s.get("ok")},
         mean_confidence=float(np.mean([s["mean_confidence"] for s in good])) if good else None,
         mean_seconds=float(np.mean([s["seconds"]["total"] for s in good])) if good else None,
-        truth=summarize(truth) if truth else {},
+        truth=summarize(truth) | common_offset(local_maps) if truth else {},
     )
     write_json(baker.out / "bake.json", asdict(result))
     if truth:

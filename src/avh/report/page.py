@@ -250,7 +250,31 @@ def bake_section(dataset: Path, index: DatasetIndex, bake: BakeResult) -> str:
                 ],
             )
         )
+        parts.append(truth_error_figures(dataset, bake.frames))
     return _section("Bake", *parts)
+
+
+def truth_error_figures(folder: Path, frames: list[int]) -> str:
+    """UV maps of the bake's mean tangential and normal error against the truth over ``frames`` (their
+    ``truth_error.exr``), or nothing if no frame has one."""
+    from avh.bake.maps import frame_dir, read_truth_error
+    from avh.report.figures import ERROR_SCALE_MM, error_map
+
+    locals_mm = [m for m in (read_truth_error(frame_dir(folder, f)) for f in frames) if m is not None]
+    if not locals_mm:
+        return ""
+    stack = np.stack(locals_mm)
+    measured = np.isfinite(stack[..., 0])
+    count = np.maximum(measured.sum(axis=0), 1)
+    known = measured.any(axis=0)
+    tangential = np.where(measured, np.linalg.norm(stack[..., :2], axis=-1), 0.0).sum(axis=0) / count
+    normal = np.where(measured, np.abs(stack[..., 2]), 0.0).sum(axis=0) / count
+    scale = f"0 (black) to {ERROR_SCALE_MM:g} mm (white), over {len(locals_mm)} frames"
+    return (
+        _p(f"Where the surface error is, per texel ({scale}):")
+        + figure(error_map(tangential, known), "tangential (along the surface)")
+        + figure(error_map(normal, known), "normal (depth)")
+    )
 
 
 def training_section(run: Path, config: dict) -> str:
