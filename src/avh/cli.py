@@ -14,6 +14,7 @@ import typer
 
 from avh.avatar.animate import AnimateConfig
 from avh.avatar.package import PackageConfig
+from avh.bake.align import AlignConfig
 from avh.bake.frame import BakeConfig
 from avh.bake.register import RegisterConfig
 from avh.bake.stage import BakeStageConfig
@@ -300,7 +301,7 @@ def fit_cmd(stage: FitStageConfig, frames: FramesOption = "all") -> None:
 
 @app.command("bake")
 @config_options(
-    Fields(BakeStageConfig, "stage", arguments=("capture",), skip=("frames", "bake")),
+    Fields(BakeStageConfig, "stage", arguments=("capture",), skip=("frames", "bake", "alignment")),
     Fields(
         BakeConfig,
         "bake",
@@ -310,6 +311,7 @@ def fit_cmd(stage: FitStageConfig, frames: FramesOption = "all") -> None:
         aliases={"resolution": "--res"},
     ),
     Fields(RegisterConfig, "registration", prefix="registration-", into=("bake", "registration")),
+    Fields(AlignConfig, "alignment", prefix="align-", into=("stage", "alignment")),
     Fields(SelectConfig, "select", stage="select"),
     preset=True,
 )

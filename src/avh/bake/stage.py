@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from avh import checks
+from avh.bake.align import AlignConfig
 from avh.bake.frame import BakeConfig, BakeError, BakeLayout, bake_frame, prepare_layout
 from avh.bake.maps import STATS, frame_dir, read_truth_error, remove_maps, write_frame, write_truth_error
 from avh.bake.metrics import common_offset, frame_metrics, summarize, surface_frames
@@ -73,9 +74,15 @@ class BakeStageConfig:
     """Bake again the frames that failed (a frame whose inputs changed is baked again anyway)."""
     force: bool = False
     """Start over: remove what an earlier bake with other settings wrote to the folder."""
+    align: str = "none"
+    """'none': the paper's bake; 'pose': bake, align each frame's pose to the frames' mean texture
+    (photometric, avh.bake.align) and bake again with the aligned fits."""
+    alignment: AlignConfig = field(default_factory=AlignConfig)
+    """The alignment's settings (with align 'pose')."""
 
     def __post_init__(self) -> None:
         checks.at_least(self, 1, "workers")
+        checks.one_of(self, "align", ("none", "pose"))
 
 
 def bake_settings(capture: str | Path, fits: FitSource, config: BakeConfig) -> dict[str, Any]:
@@ -261,7 +268,7 @@ def write_summary(baker: FrameBaker, stats: dict[int, dict[str, Any]]) -> BakeRe
     return result
 
 
-OWNED = ("frames", "bake.json", "metrics.json", "selection.json", "dataset.json")
+OWNED = ("frames", "bake.json", "metrics.json", "selection.json", "dataset.json", "unaligned", "aligned_fits")
 """What a bake (and a dataset build) writes into its folder (``--force`` removes it)."""
 
 
@@ -286,5 +293,9 @@ def run(config: BakeStageConfig, fits: FitSource | None = None) -> BakeResult:
         raise AvhError(f"{capture.root}: no frame(s) {unknown} in the capture")
     if not frames:
         raise AvhError("no frames to bake")
+    if config.align == "pose":
+        from avh.bake import aligned
+
+        return aligned.run(config, fits)
     with open_bake(config, fits) as baker:
         return write_summary(baker, bake_frames(baker, frames, config.workers))

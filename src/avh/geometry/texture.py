@@ -39,7 +39,15 @@ def atlas_coverage(uv: np.ndarray, uv_faces: np.ndarray, height: int, width: int
 def atlas_lookup(
     texture: np.ndarray, uv: np.ndarray, uv_faces: np.ndarray, query_uv: np.ndarray
 ) -> np.ndarray:
-    """(N, 3) uint8 bilinear color of ``texture`` at ``query_uv`` (N, 2).
+    """(N, 3) uint8 bilinear color of ``texture`` at ``query_uv`` (N, 2) (:func:`atlas_sample`,
+    rounded)."""
+    return np.clip(np.rint(atlas_sample(texture, uv, uv_faces, query_uv)), 0, 255).astype(np.uint8)
+
+
+def atlas_sample(
+    texture: np.ndarray, uv: np.ndarray, uv_faces: np.ndarray, query_uv: np.ndarray
+) -> np.ndarray:
+    """(N, 3) float32 bilinear color (0–255) of ``texture`` at ``query_uv`` (N, 2).
 
     Only texels inside the atlas' charts (centre under a UV triangle) take part: the bilinear weights of
     the others are dropped and the rest renormalised, so lookups near chart borders do not blend in the
@@ -66,7 +74,7 @@ def atlas_lookup(
     alone = total <= 0  # no chart texel around: take the nearest texel as it is
     color[alone] = flat[nearest[alone]]
     color[~alone] /= total[~alone, None]
-    return np.clip(np.rint(color), 0, 255).astype(np.uint8)
+    return color
 
 
 def surface_colors(mesh: Mesh, face: np.ndarray, bary: np.ndarray) -> np.ndarray:

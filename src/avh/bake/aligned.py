@@ -1,0 +1,94 @@
+"""The bake with photometric pose alignment (``avh bake --align pose``): bake → align → bake again.
+
+```
+OUT/unaligned/      the bake with the fits given (a bake folder of its own)
+OUT/aligned_fits/   the fits aligned to the frames' reference texture, the shape (a fits folder)
+OUT/                the bake with the aligned fits (as ``avh bake`` writes it)
+```
+
+The first bake gives each frame's confidence and displacement; the reference texture is the κ-weighted
+mean of the frames' colours seen at the body's texels, estimated again after each round of alignment
+(:mod:`avh.bake.align`); the last bake uses the aligned fits, a fits folder like any other. The
+alignment is deterministic, so a rerun finds the same fits and the second bake's finished frames are
+kept.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from avh.bake.align import AlignConfig, align_frame, frame_colours, reference
+from avh.bake.maps import read_maps
+from avh.bake.stage import OWNED, BakeResult, BakeStageConfig, FrameBaker, bake_settings, open_bake
+from avh.bake.stage import run as bake
+from avh.body.fit import FrameFit
+from avh.capture.fits import FitSource, FolderFits
+from avh.capture.layout import frame_name, write_fit
+from avh.geometry.mesh import Mesh
+from avh.geometry.meshio import load_scan
+from avh.resume import open_stage
+from avh.storage import write_json
+
+log = logging.getLogger("avh.bake")
+
+UNALIGNED = "unaligned"
+ALIGNED_FITS = "aligned_fits"
+
+
+def run(config: BakeStageConfig, fits: FitSource | None = None) -> BakeResult:
+    """Bake ``config.frames`` with ``fits``, align every good frame's fit, and bake them again into
+    ``config.out`` (layout in the module docstring)."""
+    out = Path(config.out)
+    first = replace(config, out=out / UNALIGNED, align="none")
+    folder = out / ALIGNED_FITS
+    settings = bake_settings(config.capture, FolderFits(folder), config.bake)
+    with open_stage(out, "bake", settings, config.force, OWNED):  # held throughout
+        return _run(config, first, folder, fits)
+
+
+def _run(config: BakeStageConfig, first: BakeStageConfig, folder: Path, fits: FitSource | None) -> BakeResult:
+    initial = bake(first, fits)
+    with open_bake(first, fits) as baker:
+        good = [f for f in initial.frames if f not in initial.failed]
+        fits_of = {f: baker.fits.fit(f) for f in initial.frames}
+        fits_of |= align_frames(baker, good, config.alignment, folder)
+        for f, fit in fits_of.items():
+            write_fit(folder / f"{frame_name(f)}.json", fit)
+        shutil.copyfile(baker.fits.path(), folder / "shape.json")
+    return bake(replace(config, align="none"), FolderFits(folder))
+
+
+def align_frames(
+    baker: FrameBaker, frames: list[int], config: AlignConfig, folder: Path
+) -> dict[int, FrameFit]:
+    """The fits of ``frames`` (baked by ``baker``) aligned; their statistics in ``folder/align.json``."""
+    body, shape, texels = baker.body, baker.shape.numpy(), baker.layout.texels
+    maps = {f: read_maps(baker.frame_dir(f), baker.config.resolution) for f in frames}
+    fits = {f: baker.fits.fit(f) for f in frames}
+
+    def scan_root(frame: int) -> Mesh:  # the scan in the frame's current root frame
+        scan = load_scan(baker.capture.scans[frame])
+        scan.vertices = fits[frame].to_root(scan.vertices)
+        return scan
+
+    weights = [m["confidence"][0].ravel()[texels.texels] for m in maps.values()]
+    colours = {f: frame_colours(body, shape, fits[f], scan_root(f), texels, maps[f]) for f in frames}
+    stats: dict[str, dict[str, float]] = {}
+    for k in range(config.rounds):
+        ref = reference([colours[f] for f in frames], weights, texels)
+        for f in frames:
+            fits[f], stats[frame_name(f)] = align_frame(
+                body, shape, fits[f], scan_root(f), texels, maps[f], ref, config, seed=f
+            )
+            colours[f] = frame_colours(body, shape, fits[f], scan_root(f), texels, maps[f])
+        changes = [s["pose_change_deg"] for s in stats.values()]
+        log.info(
+            "alignment round %d: mean joint change %.2f°", k + 1, float(np.mean(changes)) if changes else 0
+        )
+    write_json(folder / "align.json", {"config": asdict(config), "frames": stats})
+    return fits

@@ -1,0 +1,84 @@
+"""The photometric pose alignment on an analytic case: the scan is the body itself in a known pose,
+textured in the body's own UV layout, so the reference texture is known exactly; a frame whose fit is
+off by a known twist of the limbs, or a known slide of the root along the surface, is brought back."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from avh.bake.align import AlignConfig, align_frame, aligned_fit, frame_colours, reference
+from avh.body.fit import FrameFit, posed_root
+from avh.geometry.mesh import Mesh
+from avh.geometry.uv import texel_map
+
+RES = 128
+
+
+def _pattern(size: int) -> np.ndarray:
+    """A smooth RGB texture (sinusoids of u and v): a wide basin for the photometric term."""
+    v, u = np.mgrid[0:size, 0:size] / size
+    rgb = [np.sin(2 * np.pi * 30 * u), np.sin(2 * np.pi * 25 * v), np.sin(2 * np.pi * 20 * (u + v))]
+    return np.clip(np.rint((np.stack(rgb, axis=2) * 0.4 + 0.5) * 255), 0, 255).astype(np.uint8)
+
+
+def _joint(body, smpl_name: str) -> int:
+    """The pose row of the joint SMPL calls ``smpl_name`` (the root is not in the pose)."""
+    return body.smpl_names.index(smpl_name) - 1
+
+
+@pytest.fixture(scope="module")
+def setup(anny_body):
+    body = anny_body
+    shape = body.default_shape().numpy()
+    pose = np.zeros((len(body.pose_joints), 3), np.float32)
+    pose[_joint(body, "left_shoulder")] = [0.0, 0.0, 0.4]
+    scan = Mesh(posed_root(body, shape, pose), body.faces, body.uv, body.uv_faces, texture=_pattern(512))
+    texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, RES, body.valid_faces)
+    maps = {
+        "confidence": texels.valid[None].astype(np.float32),
+        "displacement": np.zeros((3, RES, RES), np.float32),
+    }
+    truth = FrameFit(pose, np.zeros(3, np.float32), np.zeros(3, np.float32))
+    ref = reference(
+        [frame_colours(body, shape, truth, scan, texels, maps)], [np.ones(len(texels.texels))], texels
+    )
+    return body, shape, truth, scan, texels, maps, ref
+
+
+def test_a_twist_of_the_limbs_is_brought_back(setup):
+    body, shape, truth, scan, texels, maps, ref = setup
+    twisted = truth.pose.copy()
+    for joint, axis in (("left_elbow", 0), ("right_knee", 2), ("spine2", 2)):  # about each limb's own axis
+        twisted[_joint(body, joint), axis] += np.radians(3.0)
+    start = dataclasses.replace(truth, pose=twisted)
+    fit, stats = align_frame(
+        body, shape, start, scan, texels, maps, ref, AlignConfig(iterations=10, texels=6000)
+    )
+
+    def error_mm(f: FrameFit) -> float:  # twists trade between joints: the surface is the judge
+        return float(np.linalg.norm(posed_root(body, shape, f.pose) - scan.vertices, axis=1).mean() * 1000)
+
+    assert error_mm(start) > 10.0 and error_mm(fit) < 0.15 * error_mm(start)
+    assert stats["energy_after"] < stats["energy_before"]
+
+
+def test_a_slide_of_the_root_along_the_surface_is_brought_back(setup):
+    body, shape, truth, scan, texels, maps, ref = setup
+    # the body slid 4 mm sideways (scan fixed): the geometry barely changes, the colours do
+    start = dataclasses.replace(truth, translation=np.array([0.004, 0.0, 0.0], np.float32))
+    scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
+    fit, _ = align_frame(
+        body, shape, start, scan_seen, texels, maps, ref, AlignConfig(iterations=10, texels=6000)
+    )
+    assert np.linalg.norm(fit.translation) < 0.001
+
+
+def test_the_aligned_fit_moves_the_root_frame_by_the_rigid_change():
+    fit = FrameFit(
+        np.zeros((2, 3), np.float32), np.array([0.0, 0.0, np.pi / 2], np.float32), np.ones(3, np.float32), 2.0
+    )
+    delta = np.array([0, 0, 0, 0, 0, 0, 0, 0, 0, 0.01, 0, 0])  # τ = 1 cm along the root's x
+    moved = aligned_fit(fit, delta, 6)
+    np.testing.assert_allclose(moved.translation, [1.0, 1.02, 1.0], atol=1e-6)  # 2 · R_z(90°) · τ
+    np.testing.assert_allclose(moved.global_rotation, fit.global_rotation, atol=1e-6)
