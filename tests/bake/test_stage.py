@@ -1,5 +1,6 @@
 """The bake stage on the tiny synthetic capture: outputs, resume, failures, selection, ground truth."""
 
+import dataclasses
 import json
 import shutil
 
@@ -179,3 +180,49 @@ def test_a_rerun_with_other_settings_is_refused_and_force_starts_over(tiny_captu
     run(BakeStageConfig(capture, tmp_path, frames=[2], bake=other, force=True))
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["000002"]  # frame 0 at 16² is gone
     assert json.loads((tmp_path / "bake.json").read_text())["config"]["resolution"] == 32
+
+
+def _maps_digest(out, frames, resolution):
+    import hashlib
+
+    from avh.bake.maps import read_maps
+
+    h = hashlib.sha256()
+    for f in frames:
+        maps = read_maps(out / "frames" / f"{f:06d}", resolution)
+        for key in sorted(maps):
+            h.update(np.ascontiguousarray(maps[key]).tobytes())
+    return h.hexdigest()[:16]
+
+
+def test_align_none_bakes_the_papers_maps_to_the_bit(tiny_capture, tmp_path):
+    capture, _ = tiny_capture
+    run(BakeStageConfig(capture, tmp_path, frames=[0, 1], align="none", bake=BakeConfig(resolution=64)))
+    # the digest of these maps as main baked them before the alignment existed (a02a248)
+    assert _maps_digest(tmp_path, [0, 1], 64) == "43fff8bb842d6bdc"
+
+
+def test_align_pose_bakes_again_with_the_aligned_fits(tiny_capture, tmp_path):
+    from avh.bake.align import AlignConfig
+
+    capture, _ = tiny_capture
+    config = BakeStageConfig(
+        capture,
+        tmp_path,
+        frames=[0, 1],
+        align="pose",
+        bake=BakeConfig(resolution=64),
+        alignment=AlignConfig(rounds=1, iterations=3, texels=500),
+    )
+    summary = run(config)
+    assert summary.fits == str(tmp_path / "aligned_fits") and not summary.failed
+    aligned = json.loads((tmp_path / "aligned_fits" / "align.json").read_text())["frames"]
+    assert set(aligned) == {"000000", "000001"}
+    assert all(s["energy_after"] <= s["energy_before"] for s in aligned.values())
+    assert (tmp_path / "unaligned" / "bake.json").is_file() and (
+        tmp_path / "aligned_fits" / "shape.json"
+    ).is_file()
+    with pytest.raises(
+        AvhError, match="other settings|settings"
+    ):  # the folder keeps the aligned bake's settings
+        run(dataclasses.replace(config, align="none"))

@@ -40,9 +40,9 @@ class AlignConfig:
     rounds: int = 2
     """Times the reference texture is estimated from the frames (as aligned so far) and every frame is
     aligned to it."""
-    iterations: int = 8
+    iterations: int = 10
     """Gauss–Newton iterations per frame and round."""
-    texels: int = 12000
+    texels: int = 6000
     """Confident texels sampled per frame for the photometric term."""
     colour_scale: float = 0.08
     """σ_c: scale of the Cauchy kernel on the colour residual (colours in [0, 1])."""
