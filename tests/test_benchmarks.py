@@ -181,6 +181,23 @@ def test_bake_synthetic(bake_synthetic_run):
     assert (out / "true_cosine" / "metrics.json").is_file()
 
 
+def test_error_sources(tiny_capture, tmp_path):
+    """Frame 0 at 32², the provided fits standing in for refined ones: five bakes, one row each."""
+    capture = tiny_capture[0]
+    args = ["--capture", capture, "--fits", capture / "fits", "--frames", 0, "--res", 32, "--out", tmp_path]
+    [rows] = tables(bench("error_sources.py", *args))
+    assert len(rows) == 5 and rows[0]["fits"] == "true fits (sampling)"
+    error = {r["fits"]: number(r["surface mean"]) for r in rows}
+    assert error["true fits (sampling)"] < error["refined fits (today)"]  # the provided fits are perturbed
+
+
+def test_align_bench(tiny_capture, tmp_path):
+    args = ["--capture", tiny_capture[0], "--frames", "0,1", "--res", 32, "--rounds", 1, "--out", tmp_path]
+    [rows] = tables(bench("align_bench.py", *args))
+    assert rows[0]["frames"] == "2" and number(rows[0]["s per frame"]) > 0
+    assert (tmp_path / "aligned_fits" / "align.json").is_file()
+
+
 def test_fit_synthetic(tiny_capture, bake_synthetic_run, tmp_path):
     """One good and one broken frame, one round of 5 iterations; the provided fits' bake of frame 0 is
     bake_synthetic's, the true fits' is baked."""
