@@ -227,5 +227,7 @@ def test_fit_noise_scales_the_provided_fits_errors_and_keeps_the_default(anny_bo
     }
     assert errors[0.0] < 1e-3
     assert 2.5 < errors[1.5] / errors[0.5] < 3.5  # the angle error scales with σ
+    assert "fit_noise" not in SynthConfig(out=tmp_path).settings()  # an older capture resumes
+    assert SynthConfig(out=tmp_path, fit_noise=1.5).settings()["fit_noise"] == 1.5
     with pytest.raises(Exception, match="fit_noise"):
         SynthConfig(out=tmp_path, fit_noise=-1.0)

@@ -110,6 +110,8 @@ class SynthConfig:
         values = asdict(self)
         del values["out"], values["contact_sheet"], values["parallel"], values["force"]
         values["motion"] = None if self.motion is None else str(self.motion)
+        if self.fit_noise == FIT_ROTATION_NOISE_DEG:  # a capture made before --fit-noise resumes
+            del values["fit_noise"]
         options = {k: None if v is None else str(v) for k, v in values.pop("motion_options").items()}
         if self.motion is not None and any(v is not None for v in options.values()):
             values["motion_options"] = options
