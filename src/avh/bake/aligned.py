@@ -15,6 +15,7 @@ kept.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import shutil
 from dataclasses import asdict, replace
@@ -71,10 +72,9 @@ def align_frames(
     maps = {f: read_maps(baker.frame_dir(f), baker.config.resolution) for f in frames}
     fits = {f: baker.fits.fit(f) for f in frames}
 
-    def scan_root(frame: int) -> Mesh:  # the scan in the frame's current root frame
-        scan = load_scan(baker.capture.scans[frame])
-        scan.vertices = fits[frame].to_root(scan.vertices)
-        return scan
+    def scan_root(frame: int, scan: Mesh | None = None) -> Mesh:  # in the frame's current root frame
+        scan = scan or load_scan(baker.capture.scans[frame])
+        return dataclasses.replace(scan, vertices=fits[frame].to_root(scan.vertices))
 
     weights = [m["confidence"][0].ravel()[texels.texels] for m in maps.values()]
     colours = {f: frame_colours(body, shape, fits[f], scan_root(f), texels, maps[f]) for f in frames}
@@ -82,10 +82,11 @@ def align_frames(
     for k in range(config.rounds):
         ref = reference([colours[f] for f in frames], weights, texels)
         for f in frames:
+            world = load_scan(baker.capture.scans[f])  # once per frame and round
             fits[f], stats[frame_name(f)] = align_frame(
-                body, shape, fits[f], scan_root(f), texels, maps[f], ref, config, seed=f
+                body, shape, fits[f], scan_root(f, world), texels, maps[f], ref, config, seed=f
             )
-            colours[f] = frame_colours(body, shape, fits[f], scan_root(f), texels, maps[f])
+            colours[f] = frame_colours(body, shape, fits[f], scan_root(f, world), texels, maps[f])
         changes = [s["pose_change_deg"] for s in stats.values()]
         log.info(
             "alignment round %d: mean joint change %.2f°", k + 1, float(np.mean(changes)) if changes else 0
