@@ -111,7 +111,7 @@ def _command(path: str, root: typer.Typer = app):
         ("capture synth", ["SynthConfig", "MotionOptions"]),
         ("capture import", ["ImportConfig"]),
         ("fit", ["FitStageConfig", "FitConfig"]),
-        ("bake", ["BakeStageConfig", "BakeConfig", "SelectConfig"]),
+        ("bake", ["BakeStageConfig", "BakeConfig", "SelectConfig", "AlignConfig"]),
         ("select", ["SelectStageConfig", "SelectConfig"]),
         ("train", ["TrainStageConfig", "ModelConfig", "TrainConfig"]),
         ("evaluate", ["EvaluateConfig"]),
@@ -132,7 +132,8 @@ def test_every_setting_of_a_stage_is_an_option(command, configs):
             if (
                 dataclasses.is_dataclass(f.type)
                 or f.name in ("frames", "n_joints", "registration")
-                or (f.name in ("select", "fit", "bake", "model", "train", "motion_options"))
+                or (f.name in ("select", "fit", "bake", "model", "train", "motion_options", "alignment"))
             ):
                 continue  # nested configs are groups of their own; frame lists are the command's
-            assert f.name in offered, f"{command}: {name}.{f.name} is not an option"
+            option = {"AlignConfig": "align_"}.get(name, "") + f.name  # a prefixed group
+            assert option in offered, f"{command}: {name}.{f.name} is not an option"
