@@ -35,3 +35,14 @@ def tiny_capture(tmp_path_factory, anny_body):
 
     out = tmp_path_factory.mktemp("capture") / "tiny"
     return out, run(SynthConfig(out=out, parallel=False, **TINY)).timings
+
+
+@pytest.fixture(scope="session")
+def dask_cluster():
+    """The address of a Dask LocalCluster of 2 single-threaded worker processes (as --cluster local:2
+    starts), shared by the tests that run stages on Dask."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        yield cluster.scheduler_address

@@ -33,6 +33,7 @@ from avh.model.export import ExportConfig
 from avh.model.network import ModelConfig
 from avh.model.sweep import SweepConfig
 from avh.model.train import TrainConfig, TrainStageConfig
+from avh.parallel import ExecutorConfig
 from avh.report.page import ReportConfig
 from avh.synthetic.capture import SynthConfig
 
@@ -63,6 +64,11 @@ def _everywhere(
 
 MODEL = Fields(ModelConfig, "model", stage="model", skip=("n_joints",), into=("stage", "model"))
 TRAIN = Fields(TrainConfig, "train", stage="train", into=("stage", "train"))
+
+
+def executor(key: str) -> Fields:
+    """The executor's options (local processes or a Dask cluster) of a per-frame stage's config ``key``."""
+    return Fields(ExecutorConfig, "executor", into=(key, "executor"))
 
 
 @body_app.command("info")
@@ -116,7 +122,7 @@ def train_cmd(stage: TrainStageConfig, given: dict[str, dict[str, Any]]) -> None
 
 
 @app.command("evaluate")
-@config_options(Fields(EvaluateConfig, "config", arguments=("run",)))
+@config_options(Fields(EvaluateConfig, "config", arguments=("run",), skip=("executor",)), executor("config"))
 def evaluate_cmd(config: EvaluateConfig) -> None:
     """Evaluate a run's best model and two baselines on validation frames (and, on a synthetic capture,
     against the truth of held-out frames and novel poses); writes RUN/metrics.json."""
@@ -210,8 +216,9 @@ def report_cmd(config: ReportConfig) -> None:
 
 @app.command("animate")
 @config_options(
-    Fields(AnimateConfig, "config", arguments=("run",), skip=("motion_options",)),
+    Fields(AnimateConfig, "config", arguments=("run",), skip=("motion_options", "executor")),
     Fields(MotionOptions, "motion_options", into=("config", "motion_options")),
+    executor("config"),
 )
 def animate_cmd(config: AnimateConfig) -> None:
     """Synthesize the maps of new poses (fits, or an SMPL motion retargeted to the run's body) and write
@@ -243,8 +250,9 @@ def capture_import(config: ImportConfig) -> None:
 
 @capture_app.command("synth")
 @config_options(
-    Fields(SynthConfig, "config", stage="capture", skip=("motion_options",)),
+    Fields(SynthConfig, "config", stage="capture", skip=("motion_options", "executor")),
     Fields(MotionOptions, "motion_options", into=("config", "motion_options")),
+    executor("config"),
 )
 def capture_synth(config: SynthConfig) -> None:
     """Write the synthetic performer: scans, fits and ground truth in the capture folder layout."""
@@ -272,8 +280,9 @@ FramesOption = Annotated[str, typer.Option(help="'all' or a list like 0,5,9")]
 
 @app.command("fit")
 @config_options(
-    Fields(FitStageConfig, "stage", arguments=("capture",), skip=("frames", "fit")),
+    Fields(FitStageConfig, "stage", arguments=("capture",), skip=("frames", "fit", "executor")),
     Fields(FitConfig, "fit", stage="fit", into=("stage", "fit")),
+    executor("stage"),
     preset=True,
 )
 def fit_cmd(stage: FitStageConfig, frames: FramesOption = "all") -> None:
@@ -301,7 +310,8 @@ def fit_cmd(stage: FitStageConfig, frames: FramesOption = "all") -> None:
 
 @app.command("bake")
 @config_options(
-    Fields(BakeStageConfig, "stage", arguments=("capture",), skip=("frames", "bake", "alignment")),
+    Fields(BakeStageConfig, "stage", arguments=("capture",), skip=("frames", "bake", "alignment", "executor")),
+    executor("stage"),
     Fields(
         BakeConfig,
         "bake",

@@ -35,6 +35,7 @@ from avh.fit.refine import FitConfig
 from avh.fit.stage import RefinedFits, frame_records, truth_means
 from avh.model.train import TrainResult
 from avh.model.truth import held_out_frames, true_poses
+from avh.parallel import ExecutorConfig
 from avh.storage import write_json
 
 ANIMATED = 3
@@ -169,7 +170,8 @@ def _capture_and_dataset(config: DemoConfig, clock: Laps) -> tuple[Capture, Data
 
     log.info("2/5 pose selection; fits refined and frames baked on demand at %d²", bake_config.resolution)
     fits = RefinedFits(synth.out, out / "fits", stage_config(FitConfig, "fit", preset))
-    stage = BakeStageConfig(synth.out, out / "bake", workers=config.workers, bake=bake_config)
+    executor = ExecutorConfig(workers=config.workers)
+    stage = BakeStageConfig(synth.out, out / "bake", executor=executor, bake=bake_config)
     dataset = build.run(build.DatasetStageConfig(stage, select), fits)
     clock.lap("fit_bake")
     fit_truth = truth_means(frame_records(out / "fits").values())

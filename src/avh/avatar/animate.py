@@ -26,7 +26,7 @@ import numpy as np
 from avh import checks
 from avh.avatar.synthesize import Run, load_run, synthesize
 from avh.bake.maps import write_maps
-from avh.body.avatar_mesh import avatar_layout, build_avatar
+from avh.body.avatar_mesh import AvatarLayout, avatar_layout, build_avatar
 from avh.body.base import BodyModel
 from avh.body.fit import FrameFit, posed_root
 from avh.body.motion import Motion, MotionOptions, read_motion
@@ -35,6 +35,7 @@ from avh.errors import AvhError
 from avh.geometry.gltf import write_glb
 from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import write_textured_obj
+from avh.parallel import ExecutorConfig, map_frames, session
 from avh.render.raycast import Camera, framing_camera, render
 from avh.render.video import video_writer
 from avh.resume import open_output
@@ -83,6 +84,9 @@ class AnimateConfig:
     """Also render every pose, in order, into ``animation.mp4`` ('mp4') or ``animation.webm`` ('webm')."""
     fps: float | None = None
     """The video's frame rate (default: the motion's / every, else 25)."""
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    """Where the meshes, previews and video frames are made (the network runs here, a batch at a time):
+    inline, local processes or a Dask cluster."""
 
     def __post_init__(self) -> None:
         checks.finite(self)
@@ -206,6 +210,41 @@ def write_pose(
     return record
 
 
+PoseMaps = tuple[str, FrameFit, np.ndarray, np.ndarray]
+"""One pose's work: its name, its fit, the texture and displacement the network made for it."""
+
+
+@dataclass
+class PoseWriter:
+    """Writes a pose's avatar (:func:`write_pose`) and renders its video frame (with a ``camera``)."""
+
+    body: BodyModel
+    shape: np.ndarray
+    layout: AvatarLayout
+    out: Path
+    cfg: AnimateConfig
+    camera: Camera | None
+
+    def __call__(self, work: PoseMaps) -> tuple[dict[str, str], np.ndarray | None]:
+        name, fit, texture, displacement = work
+        mesh = build_avatar(self.body, self.shape, fit, texture, displacement, self.layout)
+        record = write_pose(self.out, name, mesh, texture, displacement, self.cfg, self.body.up_axis)
+        return record, None if self.camera is None else render(mesh, self.camera)
+
+
+_worker: dict[str, PoseWriter] = {}
+
+
+def _init_worker(run_dir: Path, out: Path, cfg: AnimateConfig, camera: Camera | None) -> None:
+    run = load_run(run_dir, "cpu")
+    layout = avatar_layout(run.body, run.resolution, cfg.subdivide)
+    _worker["writer"] = PoseWriter(run.body, run.shape, layout, out, cfg, camera)
+
+
+def _pose_in_worker(work: PoseMaps) -> tuple[dict[str, str], np.ndarray | None]:
+    return _worker["writer"](work)
+
+
 def animate(
     run: Run, poses: dict[str, FrameFit], out: str | os.PathLike, cfg: AnimateConfig, fps: float = DEFAULT_FPS
 ) -> AnimateResult:
@@ -224,20 +263,27 @@ def animate(
     records: dict[str, dict[str, str]] = {}
     with contextlib.ExitStack() as stack:
         stack.enter_context(open_output(out))
-        video = None
+        video, camera = None, None
         if cfg.video is not None:
             camera = video_camera(run, poses.values(), cfg.preview_height)
             path = out / f"animation.{cfg.video}"
             video = stack.enter_context(video_writer(path, fps, camera.width, camera.height))
+        stack.enter_context(session(cfg.executor))
+        writer = PoseWriter(run.body, run.shape, layout, out, cfg, camera)
+        args = (run.root, out, cfg, camera)
         for first in range(0, len(names), cfg.batch_size):
             batch = names[first : first + cfg.batch_size]
             pose_batch = np.stack([poses[n].pose for n in batch])
             textures, displacements = synthesize(run.model, pose_batch, len(batch))
-            for name, texture, displacement in zip(batch, textures, displacements, strict=True):
-                mesh = build_avatar(run.body, run.shape, poses[name], texture, displacement, layout)
-                records[name] = write_pose(out, name, mesh, texture, displacement, cfg, run.body.up_axis)
-                if video is not None:
-                    video(render(mesh, camera))
+            work = [(n, poses[n], t, d) for n, t, d in zip(batch, textures, displacements, strict=True)]
+            made = {
+                w[0]: r
+                for w, r in map_frames(_pose_in_worker, work, cfg.executor, _init_worker, args, writer)
+            }
+            for name in batch:  # in order, for the video
+                records[name], picture = made[name]
+                if video is not None and picture is not None:
+                    video(picture)
     result = AnimateResult(
         run=str(run.root),
         resolution=run.resolution,

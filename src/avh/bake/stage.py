@@ -46,7 +46,7 @@ from avh.capture.truth import load_truth
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import load_scan
-from avh.parallel import map_frames
+from avh.parallel import ExecutorConfig, map_frames
 from avh.resume import digest, files_digest, frame_done, open_stage, read_record
 from avh.storage import read_json, write_json
 
@@ -66,8 +66,8 @@ class BakeStageConfig:
     fits: str = "provided"
     """The fits to bake with: 'provided' (the capture's), 'true' (a synthetic capture's true fits), or a
     folder of fits and their shape (avh fit's output)."""
-    workers: int = 1
-    """Frames baked in parallel (processes)."""
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    """Where the frames are baked: local processes or a Dask cluster."""
     bake: BakeConfig = field(default_factory=BakeConfig)
     """The per-frame bake's settings."""
     retry_failed: bool = False
@@ -81,7 +81,6 @@ class BakeStageConfig:
     """The alignment's settings (with align 'pose')."""
 
     def __post_init__(self) -> None:
-        checks.at_least(self, 1, "workers")
         checks.one_of(self, "align", ("none", "pose"))
 
 
@@ -227,11 +226,13 @@ def _bake_in_worker(frame: int) -> dict[str, Any]:
     return _worker["baker"].bake(frame)
 
 
-def bake_frames(baker: FrameBaker, frames: Sequence[int], workers: int = 1) -> dict[int, dict[str, Any]]:
-    """Bake ``frames`` (in parallel with ``workers`` > 1), skipping finished ones; every frame's stats."""
+def bake_frames(
+    baker: FrameBaker, frames: Sequence[int], executor: ExecutorConfig | int = 1
+) -> dict[int, dict[str, Any]]:
+    """Bake ``frames`` (on ``executor``'s workers), skipping finished ones; every frame's stats."""
     todo = [f for f in frames if not baker.done(f)]
     args = (baker.capture.root, baker.out, baker.config, baker.fits, baker.retry_failed)
-    done = dict(map_frames(_bake_in_worker, todo, workers, _init_worker, args, inline=baker.bake))
+    done = dict(map_frames(_bake_in_worker, todo, executor, _init_worker, args, inline=baker.bake))
     for f in todo:
         stats = done[f]
         status = f"{stats['seconds']['total']:.1f} s" if stats.get("ok") else f"failed: {stats['reason']}"
@@ -298,4 +299,4 @@ def run(config: BakeStageConfig, fits: FitSource | None = None) -> BakeResult:
 
         return aligned.run(config, fits)
     with open_bake(config, fits) as baker:
-        return write_summary(baker, bake_frames(baker, frames, config.workers))
+        return write_summary(baker, bake_frames(baker, frames, config.executor))

@@ -23,6 +23,7 @@ from avh.capture.fits import FitSource
 from avh.dataset.index import DatasetIndex, Split, write_index
 from avh.dataset.select import SelectConfig, Selection, select_frames
 from avh.errors import AvhError
+from avh.parallel import session
 from avh.storage import write_json
 
 
@@ -48,7 +49,7 @@ class DatasetResult:
 def run(config: DatasetStageConfig, fits: FitSource | None = None) -> DatasetResult:
     """Select the training and validation frames of ``config.bake.capture``, baking each frame the
     selection asks about into ``config.bake.out`` (layout in the module docstring)."""
-    with open_bake(config.bake, fits) as baker:
+    with open_bake(config.bake, fits) as baker, session(config.bake.executor):
         return _run(baker, config)
 
 
@@ -58,7 +59,7 @@ def _run(baker: FrameBaker, config: DatasetStageConfig) -> DatasetResult:
     poses = np.stack([source.selection_pose(f) for f in frames])
 
     def prefetch(candidates: list[int]) -> None:
-        bake_frames(baker, candidates, stage.workers)
+        bake_frames(baker, candidates, stage.executor)
 
     def is_good(frame: int) -> bool:
         stats = baker.bake(frame)
@@ -66,7 +67,7 @@ def _run(baker: FrameBaker, config: DatasetStageConfig) -> DatasetResult:
 
     selection = select_frames(poses, frames, select, is_good, prefetch)
     chosen = sorted(set(selection.train) | set(selection.val) | set(selection.rejected))
-    bake = write_summary(baker, bake_frames(baker, chosen, stage.workers))
+    bake = write_summary(baker, bake_frames(baker, chosen, stage.executor))
     write_json(baker.out / "selection.json", selection.to_json())
     for name, picked, wanted in (
         ("training", selection.train, select.train),

@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from avh import checks
 from avh.body import BodyModel, load_body
 from avh.body.axes import native_world
 from avh.body.fit import FrameFit, posed_world
@@ -55,7 +54,7 @@ from avh.capture.units import check_size
 from avh.errors import AvhError
 from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, refine
 from avh.geometry.meshio import load_scan
-from avh.parallel import map_frames, one_thread
+from avh.parallel import ExecutorConfig, map_frames, one_thread
 from avh.resume import digest, files_digest, frame_done, open_stage, read_record
 from avh.storage import read_json, write_json
 
@@ -72,17 +71,14 @@ class FitStageConfig:
     """Folder for the refined fits; a rerun skips finished frames."""
     frames: list[int] | None = None
     """Frames to refine (default: all; the shape always draws on the whole capture)."""
-    workers: int = 1
-    """Frames refined in parallel (processes)."""
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    """Where the frames are refined: local processes or a Dask cluster."""
     fit: FitConfig = field(default_factory=FitConfig)
     """The refinement's settings."""
     retry_failed: bool = False
     """Refine again the frames whose refinement failed (a frame whose inputs changed is redone anyway)."""
     force: bool = False
     """Start over: remove what an earlier run with other settings wrote to the folder."""
-
-    def __post_init__(self) -> None:
-        checks.at_least(self, 1, "workers")
 
 
 @dataclass
@@ -361,7 +357,7 @@ def _run(config: FitStageConfig, fitter: Fitter, chosen: list[int]) -> FitResult
     fitter.shape  # noqa: B018 - the shape first, before the frames that use it (and their workers)
     todo = [f for f in chosen if not fitter.done(f)]
     args = (capture.root, out, config.fit, config.retry_failed)
-    records = dict(map_frames(_fit_in_worker, todo, config.workers, _init_worker, args, inline=fitter.fit))
+    records = dict(map_frames(_fit_in_worker, todo, config.executor, _init_worker, args, inline=fitter.fit))
     for f in todo:
         r = records[f]
         status = "refined" if r["refined"] else f"kept the provided fit: {r['reason']}"

@@ -36,6 +36,7 @@ from avh.model.images import ImageEvaluation, ImageJudge
 from avh.model.losses import avh_loss
 from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
 from avh.model.truth import held_out_frames, novel_dataset, novel_poses, true_poses, truth_dataset
+from avh.parallel import ExecutorConfig
 from avh.render.raycast import Surface, textured
 from avh.storage import output_file, read_result, write_json, write_png
 from avh.synthetic.oracle import TruthOracle
@@ -160,6 +161,8 @@ class EvaluateConfig:
     """Image-space metrics: cameras of the ring around the body (0: none)."""
     image_size: int = 256
     """Image-space metrics: the images' height in pixels (their width 3/4 of it)."""
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    """Where the novel poses' truth is made: inline, local processes or a Dask cluster."""
 
     def __post_init__(self) -> None:
         checks.device(self)
@@ -222,6 +225,7 @@ def run(config: EvaluateConfig) -> EvaluateResult:
             gap,
             config.truth_frames,
             config.novel_poses,
+            config.executor,
         )
     if capture is not None and min(config.image_poses, config.image_cameras) > 0:
         judge = ImageJudge(
@@ -318,10 +322,11 @@ def against_truth(
     gap: int,
     truth_frames: int,
     novel_poses: int,
+    executor: ExecutorConfig | int = 1,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The model and the baselines against the true maps of a synthetic ``capture``: ``truth`` on up to
-    ``truth_frames`` held-out frames, ``novel`` on ``novel_poses`` poses of a fresh motion, those also
-    split by the training poses' reach (:func:`pose_reach`)."""
+    ``truth_frames`` held-out frames, ``novel`` on ``novel_poses`` poses of a fresh motion (their truth
+    made on ``executor``), those also split by the training poses' reach (:func:`pose_reach`)."""
     where = train.pose.device
     truth: dict[str, Any] = {}
     novel: dict[str, Any] = {}
@@ -333,7 +338,7 @@ def against_truth(
                 model, train, truth_dataset(capture, frames, model.resolution, shape).to(where)
             )
     if novel_poses > 0:
-        poses, seed = novel_dataset(capture, novel_poses, model.resolution, shape)
+        poses, seed = novel_dataset(capture, novel_poses, model.resolution, shape, executor=executor)
         poses = poses.to(where)
         reach = pose_reach(train)
         near = pose_distances(train, poses.pose) <= reach

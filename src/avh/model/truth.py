@@ -14,8 +14,10 @@ again (:func:`novel_dataset`): poses that no frame of the capture has.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +29,7 @@ from avh.capture.truth import Truth, load_truth
 from avh.errors import AvhError
 from avh.geometry.uv import texel_map
 from avh.model.data import MapsDataset
+from avh.parallel import ExecutorConfig, map_frames
 from avh.synthetic.oracle import TruthOracle
 
 REPEAT_TOLERANCE = 1e-4
@@ -85,14 +88,20 @@ def novel_dataset(
     shape: np.ndarray | None = None,
     seed: int | None = None,
     oracle: TruthOracle | None = None,
+    executor: ExecutorConfig | int = 1,
 ) -> tuple[MapsDataset, int]:
     """The true maps of ``count`` novel poses (:func:`novel_poses`), and the seed they were drawn with;
-    ``oracle``: the capture's, if one is at hand."""
+    ``oracle``: the capture's, if one is at hand. The truth of each pose is made on ``executor``'s
+    workers (each builds the generator once)."""
     capture = _synthetic(capture)
     body = load_body(capture.body_model)
     oracle = TruthOracle(capture) if oracle is None else oracle
     poses, seed = novel_poses(oracle, capture, count, seed)
-    truths = [(pose, oracle.maps(pose, resolution)) for pose in poses]
+    work = [(k, pose, resolution) for k, pose in enumerate(poses)]
+    inline = functools.partial(_true_maps, oracle)
+    made = map_frames(_truth_in_worker, work, executor, _init_worker, (capture.root,), inline=inline)
+    by_index = {w[0]: truth for w, truth in made}
+    truths = [(pose, by_index[k]) for k, pose, _ in work]
     return _maps(body, capture, truths, resolution, shape), seed
 
 
@@ -114,6 +123,24 @@ def novel_poses(
     count = min(count, len(moving))
     picked = moving[np.linspace(0, len(moving) - 1, count + 2)[1:-1].round().astype(int)]  # not the ends
     return poses[picked], seed
+
+
+Pose = tuple[int, np.ndarray, int]
+"""One novel pose's work: its index, the pose (23, 3), the maps' resolution."""
+
+_worker: dict[str, TruthOracle] = {}
+
+
+def _true_maps(oracle: TruthOracle, work: Pose) -> Truth:
+    return oracle.maps(work[1], work[2])
+
+
+def _init_worker(capture: Path) -> None:
+    _worker["oracle"] = TruthOracle(read_capture(capture))
+
+
+def _truth_in_worker(work: Pose) -> Truth:
+    return _true_maps(_worker["oracle"], work)
 
 
 def _synthetic(capture: str | os.PathLike | Capture) -> Capture:

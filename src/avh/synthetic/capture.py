@@ -15,7 +15,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 import roma
@@ -36,11 +36,12 @@ from avh.capture.layout import (
 )
 from avh.clock import Laps
 from avh.geometry.meshio import obj_faces_text, write_obj
+from avh.parallel import ExecutorConfig, map_frames
 from avh.resume import open_stage
 from avh.storage import write_exr, write_json, write_png
 from avh.synthetic.motion import FPS, SynthMotion, synthesize_motion
 from avh.synthetic.performer import GroundTruth, Performer
-from avh.synthetic.scans import Remesher, Segment, segment_maps
+from avh.synthetic.scans import Remesh, Remesher, Segment, remesh, segment_maps
 
 log = logging.getLogger("avh")
 
@@ -93,6 +94,9 @@ class SynthConfig:
     parallel: bool = False
     """Remesh the next segment in a worker process while this one's frames are written (a gain only
     with a spare core: on the shared 2-core dev machine inline was as fast, benchmarks/RESULTS.md)."""
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    """Where the topology segments (remeshing and their frames) are made: inline, local processes or a
+    Dask cluster (each worker a segment at a time; --parallel counts inline only)."""
     force: bool = False
     """Start over: remove a capture that an earlier run with other settings wrote to the folder."""
 
@@ -108,7 +112,8 @@ class SynthConfig:
     def settings(self) -> dict:
         """What determines the capture's content (a resumed run must match it)."""
         values = asdict(self)
-        del values["out"], values["contact_sheet"], values["parallel"], values["force"]
+        for name in ("out", "contact_sheet", "parallel", "force", "executor"):
+            del values[name]
         values["motion"] = None if self.motion is None else str(self.motion)
         if self.fit_noise == FIT_ROTATION_NOISE_DEG:  # a capture made before --fit-noise resumes
             del values["fit_noise"]
@@ -242,7 +247,10 @@ def _run(config: SynthConfig, smpl: Motion | None) -> SynthResult:
     gt = GroundTruth(performer, config.gt_res)
     timings["setup"] = time.perf_counter() - start
     _write_index(out, config, plan, performer, gt)
-    _write_segments(out, config, plan, performer, gt, timings)
+    if config.executor.serial:
+        _write_segments(out, config, plan, performer, gt, timings)
+    else:
+        _map_segments(out, config, plan, timings)
     if config.contact_sheet:
         from avh.capture.contact_sheet import write_contact_sheet
 
@@ -296,6 +304,70 @@ def _write_index(out: Path, config: SynthConfig, plan: Plan, performer: Performe
     )
 
 
+def _unfinished(out: Path, plan: Plan) -> list[tuple[int, list[int]]]:
+    """Each topology segment with unfinished frames, and those frames."""
+    work = []
+    for k, (first, end) in enumerate(plan.segments):
+        todo = [f for f in range(first, end) if not all(p.is_file() for p in _frame_files(out, f))]
+        if todo:
+            work.append((k, todo))
+    return work
+
+
+def _add(timings: dict[str, float], more: dict[str, float]) -> None:
+    for name, value in more.items():
+        timings[name] = timings.get(name, 0.0) + value
+
+
+def _write_segment_frames(
+    out: Path,
+    mesh: Remesh,
+    todo: list[int],
+    performer: Performer,
+    gt: GroundTruth,
+    plan: Plan,
+    config: SynthConfig,
+) -> dict[str, float]:
+    """Write the frames ``todo`` of the segment remeshed as ``mesh``; the seconds of each step."""
+    timings = dict(mesh.timings)
+    segment = segment_maps(performer, mesh, config.atlas_res)
+    for f in todo:
+        step = time.perf_counter()
+        _add(timings, write_frame(out, f, segment, performer, gt, plan, config))
+        _add(timings, {"frames": time.perf_counter() - step})
+    return timings
+
+
+_worker: dict[str, Any] = {}
+
+
+def _init_worker(config: SynthConfig) -> None:
+    smpl = None if config.motion is None else read_motion(config.motion)
+    body = cast(AnnyBody, load_body("anny"))
+    performer = Performer(body, config.subdivision)
+    plan = plan_capture(body, performer, config, smpl)
+    _worker.update(performer=performer, plan=plan, gt=GroundTruth(performer, config.gt_res), config=config)
+
+
+def _segment_in_worker(work: tuple[int, list[int]]) -> dict[str, float]:
+    """Remesh segment ``k`` and write its frames ``todo`` (``work``) with the worker's performer."""
+    k, todo = work
+    performer, plan, config = _worker["performer"], _worker["plan"], _worker["config"]
+    cloth = performer.truth(plan.motion.poses[plan.segments[k][0]]).cloth
+    mesh = remesh(cloth, performer.dense_faces, config.triangles, config.atlas_res, [config.seed, 4, k])
+    return _write_segment_frames(Path(config.out), mesh, todo, performer, _worker["gt"], plan, config)
+
+
+def _map_segments(out: Path, config: SynthConfig, plan: Plan, timings: dict[str, float]) -> None:
+    """Make each unfinished segment on ``config.executor``'s workers (each builds the performer once);
+    adds to ``timings``."""
+    work = _unfinished(out, plan)
+    timings["segments_built"] = len(work)
+    for (k, _), seconds in map_frames(_segment_in_worker, work, config.executor, _init_worker, (config,)):
+        _add(timings, seconds)
+        log.info("segment %d/%d written", k + 1, len(plan.segments))
+
+
 def _write_segments(
     out: Path,
     config: SynthConfig,
@@ -306,38 +378,23 @@ def _write_segments(
 ) -> None:
     """Remesh each topology segment with unfinished frames (the next one in a worker while this one's
     frames are written, with ``config.parallel``) and write those frames; adds to ``timings``."""
-    work = []
-    for k, (first, end) in enumerate(plan.segments):
-        todo = [f for f in range(first, end) if not all(p.is_file() for p in _frame_files(out, f))]
-        if todo:
-            work.append((k, first, todo))
+    work = _unfinished(out, plan)
     timings["segments_built"] = len(work)
-
-    def add(name: str, seconds: float) -> None:
-        timings[name] = timings.get(name, 0.0) + seconds
-
     with Remesher(performer.dense_faces, config.parallel) as remesher:
 
         def submit(i: int) -> Future:
-            k, first, _ = work[i]
-            cloth = performer.truth(plan.motion.poses[first]).cloth
+            k = work[i][0]
+            cloth = performer.truth(plan.motion.poses[plan.segments[k][0]]).cloth
             return remesher.submit(cloth, config.triangles, config.atlas_res, [config.seed, 4, k])
 
         pending = submit(0) if work else None
-        for i, (k, _, todo) in enumerate(work):
+        for i, (k, todo) in enumerate(work):
             step = time.perf_counter()
             assert pending is not None
             mesh = pending.result()
-            add("wait", time.perf_counter() - step)
+            _add(timings, {"wait": time.perf_counter() - step})
             pending = submit(i + 1) if i + 1 < len(work) else None  # remesh the next while writing these
-            segment = segment_maps(performer, mesh, config.atlas_res)
-            for name, value in mesh.timings.items():
-                add(name, value)
-            for f in todo:
-                step = time.perf_counter()
-                for name, value in write_frame(out, f, segment, performer, gt, plan, config).items():
-                    add(name, value)
-                add("frames", time.perf_counter() - step)
+            _add(timings, _write_segment_frames(out, mesh, todo, performer, gt, plan, config))
             log.info("segment %d/%d written", k + 1, len(plan.segments))
 
 
