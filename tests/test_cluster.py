@@ -1,0 +1,147 @@
+"""The per-frame stages on a Dask cluster write what they write serially, byte for byte, and a worker
+killed in the middle of a frame loses no frame (issue 14)."""
+
+import functools
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from avh.bake import stage as bake_stage
+from avh.bake.frame import BakeConfig
+from avh.bake.stage import BakeStageConfig, FrameBaker, write_summary
+from avh.capture.fits import fit_source
+from avh.fit.refine import FitConfig
+from avh.fit.stage import FitStageConfig
+from avh.fit.stage import run as fit
+from avh.model.truth import novel_dataset
+from avh.parallel import ExecutorConfig, map_frames
+from avh.storage import TEMP_NAME
+from avh.synthetic.capture import SynthConfig
+from avh.synthetic.capture import run as synth
+
+pytest.importorskip("distributed")
+
+TIMINGS = {"seconds", "mean_seconds", "timings"}
+"""Record fields that hold how long something took: the only thing allowed to differ."""
+
+
+def files(root: Path) -> dict[str, Path]:
+    """Every file under ``root`` by its relative path, atomic writes' orphan temp files left out."""
+    return {
+        str(p.relative_to(root)): p
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not TEMP_NAME.fullmatch(p.name)
+    }
+
+
+def without_timings(value):
+    if isinstance(value, dict):
+        return {k: without_timings(v) for k, v in value.items() if k not in TIMINGS}
+    return value
+
+
+def assert_same_files(serial: Path, cluster: Path, records: tuple[str, ...] = ()) -> None:
+    """The two folders hold the same files with the same bytes; the JSON files named ``records`` (per
+    frame: stats) the same but for their timings."""
+    ours, theirs = files(serial), files(cluster)
+    assert list(ours) == list(theirs)
+    for name, path in ours.items():
+        if path.name in records:
+            assert without_timings(json.loads(path.read_text())) == without_timings(
+                json.loads(theirs[name].read_text())
+            ), name
+        else:
+            assert path.read_bytes() == theirs[name].read_bytes(), name
+
+
+@pytest.fixture(scope="module")
+def small_capture(tmp_path_factory, tiny_settings, anny_body):
+    """The tiny capture made serially and on a LocalCluster of 2 workers started by the stage."""
+    root = tmp_path_factory.mktemp("cluster")
+    settings = dict(tiny_settings, contact_sheet=False)
+    synth(SynthConfig(out=root / "serial", **settings))
+    synth(SynthConfig(out=root / "cluster", executor=ExecutorConfig(cluster="local:2"), **settings))
+    return root
+
+
+def test_capture_synth_on_a_cluster_writes_the_serial_capture(small_capture):
+    assert_same_files(small_capture / "serial", small_capture / "cluster")
+
+
+def test_fit_on_a_cluster_writes_the_serial_fits(small_capture, dask_cluster, tmp_path):
+    capture = small_capture / "serial"
+    config = FitConfig(shape_frames=1, rounds=1, iterations=10, scan_samples=1000)
+    results = {}
+    for name, executor in (("serial", ExecutorConfig()), ("cluster", ExecutorConfig(scheduler=dask_cluster))):
+        stage = FitStageConfig(capture, tmp_path / name, frames=[1, 4], fit=config, executor=executor)
+        results[name] = without_timings(asdict(fit(stage)))
+    assert results["serial"] == results["cluster"]
+    assert_same_files(
+        tmp_path / "serial",
+        tmp_path / "cluster",
+        records=("fit.json", "shape.json", *[f"00000{f}.json" for f in range(6)]),
+    )
+
+
+def test_bake_on_a_cluster_writes_the_serial_maps(small_capture, dask_cluster, tmp_path):
+    capture = small_capture / "serial"
+    results = {}
+    for name, executor in (("serial", ExecutorConfig()), ("cluster", ExecutorConfig(scheduler=dask_cluster))):
+        stage = BakeStageConfig(
+            capture, tmp_path / name, [2, 3, 5], bake=BakeConfig(resolution=64), executor=executor
+        )
+        results[name] = without_timings(asdict(bake_stage.run(stage)))
+    assert results["serial"] == results["cluster"]
+    assert results["serial"]["failed"]  # a broken frame fails on both, for the same reason
+    assert_same_files(tmp_path / "serial", tmp_path / "cluster", records=("stats.json", "bake.json"))
+
+
+def test_novel_pose_truth_on_a_cluster_is_the_serial_truth(small_capture, dask_cluster):
+    capture = small_capture / "serial"
+    serial, seed = novel_dataset(capture, 3, 32)
+    cluster, again = novel_dataset(capture, 3, 32, executor=ExecutorConfig(scheduler=dask_cluster))
+    assert seed == again
+    for name in ("pose", "texture", "displacement", "valid"):
+        assert np.array_equal(getattr(serial, name), getattr(cluster, name)), name
+
+
+DIE_AT = 2
+"""The frame whose first attempt kills its worker."""
+
+
+def bake_or_die(marker: Path, frame: int):
+    """The bake's worker function, but the first attempt at frame ``DIE_AT`` (no ``marker`` file yet)
+    kills the worker process in the middle of writing the frame's maps: at the rename of its first
+    finished file."""
+    if frame == DIE_AT and not marker.exists():
+        marker.write_text(str(os.getpid()))
+        os.replace = lambda *args: os._exit(1)  # the worker dies here
+    return bake_stage._bake_in_worker(frame)
+
+
+def test_a_worker_killed_mid_frame_loses_no_frame(small_capture, dask_cluster, tmp_path):
+    capture = small_capture / "serial"
+    marker = tmp_path / "died"
+    config = BakeConfig(resolution=64)
+    serial = bake_stage.run(BakeStageConfig(capture, tmp_path / "serial", frames=[1, 2, 3], bake=config))
+    out = tmp_path / "cluster"
+    out.mkdir()
+    fits = fit_source(capture, "provided")
+    baker = FrameBaker(capture, out, config, fits)
+    args = (capture, out, config, fits, False)
+    executor = ExecutorConfig(scheduler=dask_cluster)  # the nanny starts a worker again after a death
+    die = functools.partial(bake_or_die, marker)
+    stats = dict(map_frames(die, [1, 2, 3], executor, bake_stage._init_worker, args))
+    assert marker.exists()  # a worker died
+    assert int(marker.read_text()) != os.getpid()
+    result = write_summary(baker, {f: stats[f] for f in [1, 2, 3]})
+    assert without_timings(asdict(result)) == without_timings(asdict(serial))
+    orphans = [p for p in out.rglob("*") if TEMP_NAME.fullmatch(p.name)]
+    assert orphans  # what the dead worker was writing stayed under a temporary name ...
+    assert_same_files(
+        tmp_path / "serial" / "frames", out / "frames", records=("stats.json",)
+    )  # ... no final one
