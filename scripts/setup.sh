@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Create .venv and install avh with everything it needs (its test tools and the benchmarks' extra
-# dependencies too: the test suite runs every benchmark once), including the system library that Open3D
-# loads (libusb-1.0), and the browser viewer's node modules (viewer/package-lock.json) when npm is there.
+# Create .venv and install avh with everything it needs (its test tools, the benchmarks' extra
+# dependencies and Dask for the cluster tests too: the test suite runs every benchmark once), including
+# the system library that Open3D loads (libusb-1.0), and the browser viewer's node modules (viewer/package-lock.json) when npm is there.
 # TORCH_SPEC picks the torch build: the default is the CPU build that lies on this kind of machine; on a
 # GPU machine use e.g. TORCH_SPEC="torch" for the regular CUDA build. `setup.sh --viewer` does only the
 # viewer's part; `setup.sh --chromium` installs Chromium, which only the viewer's tests need.
@@ -45,6 +45,6 @@ fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip show torch >/dev/null 2>&1 || "$VENV/bin/python" -m pip install -q "$TORCH_SPEC"
-"$VENV/bin/python" -m pip install -q -e ".[dev,bench]"
+"$VENV/bin/python" -m pip install -q -e ".[dev,bench,cluster]"
 setup_viewer
 touch "$VENV/.installed"

@@ -78,3 +78,15 @@ def test_a_local_cluster_runs_every_frame_initialising_each_worker_once(dask_clu
 def test_an_exception_propagates_from_dask(dask_cluster):
     with pytest.raises(ValueError, match="broken frame 13"):
         list(map_frames(_work, [12, 13], ExecutorConfig(scheduler=dask_cluster, retries=0), _init, (0,)))
+
+
+def test_dask_options_without_dask_installed_say_how_to_install_it(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else real(name, *a)
+    )
+    with pytest.raises(OptionError, match=r"cluster: needs Dask distributed, .*pip install 'avh\[cluster\]'"):
+        ExecutorConfig(cluster="local:2")
+    assert ExecutorConfig(workers=2).serial is False  # local processes need nothing more

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import importlib.util
 import logging
 import multiprocessing
 import pickle
@@ -73,6 +74,9 @@ class ExecutorConfig:
                 raise OptionError("cluster", f"must be 'local:N' with N at least 1, got {self.cluster!r}")
             if self.scheduler is not None:
                 raise OptionError("cluster", "give a scheduler or a local cluster, not both")
+        if self.dask and importlib.util.find_spec("distributed") is None:
+            field = "scheduler" if self.scheduler is not None else "cluster"
+            raise OptionError(field, f"needs Dask distributed, which is not installed: {INSTALL}")
 
     @property
     def dask(self) -> bool:
@@ -143,19 +147,11 @@ def session(config: ExecutorConfig) -> Iterator[None]:
             del _clients[name]
 
 
-def _distributed() -> Any:
-    try:
-        import distributed
-    except ImportError:
-        raise AvhError(f"--scheduler and --cluster need Dask distributed: {INSTALL}") from None
-    return distributed
-
-
 @contextlib.contextmanager
 def _client(config: ExecutorConfig) -> Iterator[Any]:
     """A Dask client of ``config``'s scheduler, or of a ``LocalCluster`` it starts (and stops)."""
-    distributed = _distributed()
     import dask
+    import distributed
 
     if config.cluster is not None:
         workers = int(config.cluster.split(":")[1])
@@ -185,7 +181,8 @@ def _map_dask(
     initializer: Callable[..., Any] | None,
     initargs: tuple,
 ) -> Iterator[tuple[T, R]]:
-    distributed = _distributed()
+    import distributed
+
     with session(config):
         client = _clients[repr(config)]
         setup = (initializer, initargs)  # small: paths and settings; each worker builds the rest
