@@ -108,14 +108,14 @@ def _command(path: str, root: typer.Typer = app):
 @pytest.mark.parametrize(
     "command, configs",
     [
-        ("capture synth", ["SynthConfig", "MotionOptions"]),
+        ("capture synth", ["SynthConfig", "MotionOptions", "ExecutorConfig"]),
         ("capture import", ["ImportConfig"]),
-        ("fit", ["FitStageConfig", "FitConfig"]),
-        ("bake", ["BakeStageConfig", "BakeConfig", "SelectConfig", "AlignConfig"]),
+        ("fit", ["FitStageConfig", "FitConfig", "ExecutorConfig"]),
+        ("bake", ["BakeStageConfig", "BakeConfig", "SelectConfig", "AlignConfig", "ExecutorConfig"]),
         ("select", ["SelectStageConfig", "SelectConfig"]),
         ("train", ["TrainStageConfig", "ModelConfig", "TrainConfig"]),
-        ("evaluate", ["EvaluateConfig"]),
-        ("animate", ["AnimateConfig", "MotionOptions"]),
+        ("evaluate", ["EvaluateConfig", "ExecutorConfig"]),
+        ("animate", ["AnimateConfig", "MotionOptions", "ExecutorConfig"]),
         ("export-avatar", ["PackageConfig", "MotionOptions"]),
         ("export-onnx", ["ExportConfig"]),
         ("report", ["ReportConfig"]),
@@ -132,7 +132,7 @@ def test_every_setting_of_a_stage_is_an_option(command, configs):
             if (
                 dataclasses.is_dataclass(f.type)
                 or f.name in ("frames", "n_joints", "registration")
-                or (f.name in ("select", "fit", "bake", "model", "train", "motion_options", "alignment"))
+                or (f.name in ("select", "fit", "bake", "model", "train", "motion_options", "alignment", "executor"))
             ):
                 continue  # nested configs are groups of their own; frame lists are the command's
             option = {"AlignConfig": "align_"}.get(name, "") + f.name  # a prefixed group
