@@ -30,6 +30,7 @@ from avh.capture.layout import read_capture
 from avh.fit import stage as fit
 from avh.fit.refine import FitConfig
 from avh.fit.stage import shape_frames
+from avh.parallel import ExecutorConfig
 
 
 def _pair(records: list[dict], key: str, digits: int = 2) -> str:
@@ -86,7 +87,9 @@ def main() -> None:
     config = FitConfig(**{k: v for k, v in overrides.items() if v is not None})
     start = time.perf_counter()
     result = fit.run(
-        fit.FitStageConfig(args.capture, args.out, frames=chosen, workers=args.workers, fit=config)
+        fit.FitStageConfig(
+            args.capture, args.out, frames=chosen, executor=ExecutorConfig(workers=args.workers), fit=config
+        )
     )
     summary = dataclasses.asdict(result)
     print(f"fit: {args.capture} → {args.out} ({time.perf_counter() - start:.0f} s this run)\n")

@@ -30,6 +30,7 @@ from avh.capture.layout import frame_name, read_capture
 from avh.fit import stage as fit_stage
 from avh.fit.refine import FitConfig
 from avh.geometry.meshio import load_scan, obj_faces_text, obj_uv_text, write_obj
+from avh.parallel import ExecutorConfig
 from avh.storage import read_json, write_png
 from avh.synthetic import capture as synthetic
 
@@ -118,12 +119,13 @@ def main() -> None:
     # the performer's truth lives in the same world (Cᵀ then C): let the fit stage score against it
     shutil.copytree(out / "synth" / "ground_truth", out / "imported" / "ground_truth")
     clock = time.perf_counter()
+    local = ExecutorConfig(workers=args.workers)
     fit = fit_stage.run(
-        fit_stage.FitStageConfig(out / "imported", out / "fits", workers=args.workers, fit=fit_config)
+        fit_stage.FitStageConfig(out / "imported", out / "fits", executor=local, fit=fit_config)
     )
     fit_seconds = time.perf_counter() - clock
     reference = fit_stage.run(
-        fit_stage.FitStageConfig(out / "synth", out / "synth_fits", workers=args.workers, fit=fit_config)
+        fit_stage.FitStageConfig(out / "synth", out / "synth_fits", executor=local, fit=fit_config)
     )
     truth, reference_truth = fit.truth, reference.truth
     imported = read_capture(out / "imported")

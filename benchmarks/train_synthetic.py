@@ -26,6 +26,7 @@ from avh.fit.refine import FitConfig
 from avh.fit.stage import RefinedFits
 from avh.model import evaluate, train
 from avh.model.network import ModelConfig
+from avh.parallel import ExecutorConfig
 
 
 def main() -> None:
@@ -65,7 +66,7 @@ def main() -> None:
         args.capture,
         bake,
         fits="provided" if refined else args.fits,
-        workers=args.workers,
+        executor=ExecutorConfig(workers=args.workers),
         bake=stage_config(BakeConfig, "bake", "cpu", resolution=args.bake_res),
     )
     build.run(build.DatasetStageConfig(stage, selection), fits)
