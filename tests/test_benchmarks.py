@@ -268,6 +268,22 @@ def test_train_synthetic(tiny_capture, tmp_path):
 
 
 @pytest.mark.usefixtures("chromium")
+def test_cluster_bench(tiny_capture, tmp_path):
+    """Three frames of the tiny capture at 32² on LocalClusters of 1 and 2 workers."""
+    pytest.importorskip("distributed")
+    args = ["--capture", tiny_capture[0], "--out", tmp_path, "--frames", 3, "--res", 32, "--workers", "1,2"]
+    stdout = bench("cluster_bench.py", *args)
+    assert "baking 3 frames at 32²" in stdout
+    [rows] = tables(stdout)
+    assert [r["cluster"] for r in rows] == ["local:1", "local:2"]
+    assert rows[0]["speed-up over local:1"] == "1.00×" and number(rows[1]["speed-up over local:1"]) > 0
+    for row in rows:
+        assert 0.1 < number(row["peak RSS per worker (GB)"]) < 8  # a worker's, not the sampler's zero
+    assert rows[0]["failed frames"] == rows[1]["failed frames"]
+    for n in (1, 2):
+        assert (tmp_path / f"bake_local{n}" / "bake.json").is_file()
+
+
 def test_viewer_bench():
     stdout = bench("viewer_bench.py", "--configs", "cpu", "--runs", 2, "--seconds", 0.5)
     assert re.search(r"^cpu: package written in [\d.]+ s \(avatar\.onnx [\d.]+ MB\)$", stdout, re.M), stdout
