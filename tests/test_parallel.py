@@ -90,3 +90,19 @@ def test_dask_options_without_dask_installed_say_how_to_install_it(monkeypatch):
     with pytest.raises(OptionError, match=r"cluster: needs Dask distributed, .*pip install 'avh\[cluster\]'"):
         ExecutorConfig(cluster="local:2")
     assert ExecutorConfig(workers=2).serial is False  # local processes need nothing more
+
+
+def test_a_scheduler_that_does_not_answer_is_one_error(monkeypatch):
+    pytest.importorskip("distributed")
+    import socket
+
+    from avh import parallel
+    from avh.errors import AvhError
+
+    with socket.socket() as free:  # a port nothing listens on
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT", "1s")
+    address = f"tcp://127.0.0.1:{port}"
+    with pytest.raises(AvhError, match=f"--scheduler {address}: no Dask scheduler answers"):
+        list(map_frames(_work, [1, 2], ExecutorConfig(scheduler=address), _init, (0,)))

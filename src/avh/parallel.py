@@ -44,6 +44,8 @@ SCHEDULER = re.compile(r"(?:(?:tcp|tls|ucx)://)?(?:\[[0-9a-fA-F:]+\]|[A-Za-z0-9.
 """A Dask scheduler's address: ``[PROTOCOL://]HOST:PORT``."""
 LOCAL_CLUSTER = re.compile(r"local:(\d+)")
 INSTALL = "pip install 'avh[cluster]'"
+CONNECT_TIMEOUT = "20s"
+"""How long a stage waits for the scheduler of ``--scheduler`` to answer."""
 
 
 @dataclass
@@ -167,7 +169,7 @@ def _client(config: ExecutorConfig) -> Iterator[Any]:
             yield client
         return
     try:
-        client = distributed.Client(config.scheduler, timeout="20s")
+        client = distributed.Client(config.scheduler, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError) as exc:
         raise AvhError(f"--scheduler {config.scheduler}: no Dask scheduler answers ({exc})") from None
     with client:
