@@ -9,11 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 from avh.bake import stage as bake_stage
 from avh.bake.frame import BakeConfig
 from avh.bake.stage import BakeStageConfig, FrameBaker, write_summary
 from avh.capture.fits import fit_source
+from avh.cli import app
 from avh.fit.refine import FitConfig
 from avh.fit.stage import FitStageConfig
 from avh.fit.stage import run as fit
@@ -46,14 +48,13 @@ def without_timings(value):
 
 def assert_same_files(serial: Path, cluster: Path, records: tuple[str, ...] = ()) -> None:
     """The two folders hold the same files with the same bytes; the JSON files named ``records`` (per
-    frame: stats) the same but for their timings."""
+    frame: stats) the same but for their timings and the folder's own name."""
     ours, theirs = files(serial), files(cluster)
     assert list(ours) == list(theirs)
     for name, path in ours.items():
         if path.name in records:
-            assert without_timings(json.loads(path.read_text())) == without_timings(
-                json.loads(theirs[name].read_text())
-            ), name
+            text = theirs[name].read_text().replace(str(cluster), str(serial))
+            assert without_timings(json.loads(path.read_text())) == without_timings(json.loads(text)), name
         else:
             assert path.read_bytes() == theirs[name].read_bytes(), name
 
@@ -98,6 +99,18 @@ def test_bake_on_a_cluster_writes_the_serial_maps(small_capture, dask_cluster, t
     assert results["serial"] == results["cluster"]
     assert results["serial"]["failed"]  # a broken frame fails on both, for the same reason
     assert_same_files(tmp_path / "serial", tmp_path / "cluster", records=("stats.json", "bake.json"))
+
+
+def test_bake_on_demand_on_a_cluster_writes_the_serial_dataset(small_capture, dask_cluster, tmp_path):
+    """``avh bake --frames selected --scheduler``: the selection's bakes, and the dataset, as serially."""
+    capture = small_capture / "serial"
+    common = ["bake", capture, "--frames", "selected", "--res", 32, "--train", 2, "--val", 1, "--gap", 0]
+    for name, more in (("serial", []), ("cluster", ["--scheduler", dask_cluster])):
+        result = CliRunner().invoke(app, [str(a) for a in [*common, "--out", tmp_path / name, *more]])
+        assert result.exit_code == 0, result.output
+    records = ("stats.json", "bake.json", "dataset.json", "settings.json")
+    assert_same_files(tmp_path / "serial", tmp_path / "cluster", records)
+    assert (tmp_path / "cluster" / "dataset.json").is_file()
 
 
 def test_novel_pose_truth_on_a_cluster_is_the_serial_truth(small_capture, dask_cluster):
