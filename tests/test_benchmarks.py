@@ -267,7 +267,6 @@ def test_train_synthetic(tiny_capture, tmp_path):
     assert (tmp_path / "run_mean_2_true" / "metrics.json").is_file()
 
 
-@pytest.mark.usefixtures("chromium")
 def test_cluster_bench(tiny_capture, tmp_path):
     """Three frames of the tiny capture at 32² on LocalClusters of 1 and 2 workers."""
     pytest.importorskip("distributed")
@@ -284,6 +283,7 @@ def test_cluster_bench(tiny_capture, tmp_path):
         assert (tmp_path / f"bake_local{n}" / "bake.json").is_file()
 
 
+@pytest.mark.usefixtures("chromium")
 def test_viewer_bench():
     stdout = bench("viewer_bench.py", "--configs", "cpu", "--runs", 2, "--seconds", 0.5)
     assert re.search(r"^cpu: package written in [\d.]+ s \(avatar\.onnx [\d.]+ MB\)$", stdout, re.M), stdout
