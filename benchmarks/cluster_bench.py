@@ -10,7 +10,8 @@ Makes the take with ``avh capture synth``'s defaults (inline; ``--capture`` reus
 each into its own folder, so every run bakes every frame. Wall time includes starting the cluster and
 each worker's one-time setup (body model, texel map), as a user sees it. Peak memory: the largest RSS
 each worker process reached (sampled every 0.2 s). Prints a Markdown table and the per-frame cost that
-a take on N machines scales from.
+a take on N machines scales from. Needs the ``cluster`` extra (Dask distributed; psutil, which samples
+the memory, comes with it).
 """
 
 import argparse
