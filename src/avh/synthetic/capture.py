@@ -250,7 +250,7 @@ def _run(config: SynthConfig, smpl: Motion | None) -> SynthResult:
     if config.executor.serial:
         _write_segments(out, config, plan, performer, gt, timings)
     else:
-        _map_segments(out, config, plan, timings)
+        _map_segments(out, config, smpl, plan, timings)
     if config.contact_sheet:
         from avh.capture.contact_sheet import write_contact_sheet
 
@@ -341,8 +341,7 @@ def _write_segment_frames(
 _worker: dict[str, Any] = {}
 
 
-def _init_worker(config: SynthConfig) -> None:
-    smpl = None if config.motion is None else read_motion(config.motion)
+def _init_worker(config: SynthConfig, smpl: Motion | None) -> None:
     body = cast(AnnyBody, load_body("anny"))
     performer = Performer(body, config.subdivision)
     plan = plan_capture(body, performer, config, smpl)
@@ -358,12 +357,16 @@ def _segment_in_worker(work: tuple[int, list[int]]) -> dict[str, float]:
     return _write_segment_frames(Path(config.out), mesh, todo, performer, _worker["gt"], plan, config)
 
 
-def _map_segments(out: Path, config: SynthConfig, plan: Plan, timings: dict[str, float]) -> None:
-    """Make each unfinished segment on ``config.executor``'s workers (each builds the performer once);
-    adds to ``timings``."""
+def _map_segments(
+    out: Path, config: SynthConfig, smpl: Motion | None, plan: Plan, timings: dict[str, float]
+) -> None:
+    """Make each unfinished segment on ``config.executor``'s workers (each builds the performer and the
+    plan, from ``smpl`` as read here, once); adds to ``timings``."""
     work = _unfinished(out, plan)
     timings["segments_built"] = len(work)
-    for (k, _), seconds in map_frames(_segment_in_worker, work, config.executor, _init_worker, (config,)):
+    for (k, _), seconds in map_frames(
+        _segment_in_worker, work, config.executor, _init_worker, (config, smpl)
+    ):
         _add(timings, seconds)
         log.info("segment %d/%d written", k + 1, len(plan.segments))
 
