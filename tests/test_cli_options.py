@@ -132,7 +132,10 @@ def test_every_setting_of_a_stage_is_an_option(command, configs):
             if (
                 dataclasses.is_dataclass(f.type)
                 or f.name in ("frames", "n_joints", "registration")
-                or (f.name in ("select", "fit", "bake", "model", "train", "motion_options", "alignment", "executor"))
+                or (
+                    f.name
+                    in ("select", "fit", "bake", "model", "train", "motion_options", "alignment", "executor")
+                )
             ):
                 continue  # nested configs are groups of their own; frame lists are the command's
             option = {"AlignConfig": "align_"}.get(name, "") + f.name  # a prefixed group

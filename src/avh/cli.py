@@ -310,7 +310,9 @@ def fit_cmd(stage: FitStageConfig, frames: FramesOption = "all") -> None:
 
 @app.command("bake")
 @config_options(
-    Fields(BakeStageConfig, "stage", arguments=("capture",), skip=("frames", "bake", "alignment", "executor")),
+    Fields(
+        BakeStageConfig, "stage", arguments=("capture",), skip=("frames", "bake", "alignment", "executor")
+    ),
     executor("stage"),
     Fields(
         BakeConfig,
