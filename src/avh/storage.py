@@ -27,7 +27,7 @@ os.umask(_UMASK)
 
 
 TEMP_NAME = re.compile(r"\.(?P<stem>.+)\.[a-z0-9_]{8}(?P<suffix>\.[^.]*)?")
-"""The name of :func:`atomic_path`'s temporary files: ``.{stem}.XXXXXXXX{suffix}``."""
+"""The name of :func:`atomic_path`'s temporary files: ``.{stem}.<8 random characters>{suffix}``."""
 
 
 @contextlib.contextmanager
