@@ -196,3 +196,45 @@ def test_the_command_line(tiny_capture, tmp_path):
     out = avh(str(tmp_path / "nothing"), "--out", str(tmp_path / "x"))
     assert out.returncode == 2
     assert out.stderr.strip() == f"avh: error: {tmp_path / 'nothing'}: capture folder not found"
+
+
+def _rest_error(body, shape, truth) -> float:
+    rest = FrameFit(np.zeros((23, 3), np.float32), np.zeros(3, np.float32), np.zeros(3, np.float32))
+    return float(
+        np.linalg.norm(posed_world(body, shape, rest) - posed_world(body, truth, rest), axis=1).mean()
+    )
+
+
+def test_the_shape_step_leaves_room_for_loose_clothes(anny_body):
+    """Scans 2 cm outside the true body (loose clothes): the shape step with the pose step's 1 cm of room
+    inflates the shape; with its own 3 cm (the default) it stays near the truth."""
+    body = anny_body
+    truth = body.default_shape().numpy()
+    faces = body.faces[body.valid_faces]
+    fits, targets = [], []
+    for seed in (2, 3):
+        fit = FrameFit(_pose(seed, 10.0), np.zeros(3, np.float32), np.zeros(3, np.float32))
+        vertices = posed_world(body, truth, fit)
+        clothed = vertices + 0.02 * vertex_normals(vertices, faces)
+        fits.append(fit)
+        targets.append(ScanTarget.from_mesh(Mesh(clothed, faces), 4000))
+    errors = {}
+    for tolerance in (0.01, FitConfig().shape_clothes_tolerance):
+        config = FitConfig(rounds=2, clothes_tolerance=tolerance)
+        errors[tolerance] = _rest_error(body, refine(body, fits, targets, truth, config, True).shape, truth)
+    assert errors[0.03] < 0.5 * errors[0.01] and errors[0.01] > 0.003, errors
+
+
+def test_the_stage_fits_the_shape_with_the_shape_steps_room(fitted, tmp_path, monkeypatch):
+    capture, _, _ = fitted
+    seen = []
+    real = stage.refine
+
+    def spy(body, fits, targets, shape, config, refine_shape=False):
+        seen.append((refine_shape, config.clothes_tolerance))
+        return real(body, fits, targets, shape, config, refine_shape)
+
+    monkeypatch.setattr(stage, "refine", spy)
+    config = FitConfig(shape_frames=2, rounds=1, iterations=2, shape_clothes_tolerance=0.04)
+    fit_capture(capture, tmp_path / "fit", config, frames=[0])
+    assert (True, 0.04) in seen and (False, config.clothes_tolerance) in seen, seen

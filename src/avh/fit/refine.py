@@ -49,6 +49,9 @@ class FitConfig:
     """Geman–McClure scale (metres) of the data term."""
     clothes_tolerance: float = 0.01
     """Body-inside-scan distances up to this (metres) cost nothing: room for the clothes."""
+    shape_clothes_tolerance: float = 0.03
+    """The same room in the shared shape's step: wider, so that loose clothes do not pull the shape
+    outwards (benchmarks/RESULTS.md, "The shared shape's clothes tolerance")."""
     scan_weight: float = 0.5
     """Weight of the scan → body term (completeness) against the body → scan term."""
     scan_samples: int = 5000
@@ -72,7 +75,16 @@ class FitConfig:
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.at_least(self, 1, "iterations", "scan_samples")
-        checks.at_least(self, 0, "rounds", "shape_frames", "pose_weight", "clothes_tolerance", "shape_weight")
+        checks.at_least(
+            self,
+            0,
+            "rounds",
+            "shape_frames",
+            "pose_weight",
+            "clothes_tolerance",
+            "shape_clothes_tolerance",
+            "shape_weight",
+        )
         checks.positive(self, "pose_sigma_deg", "kernel_scale", "max_distance", "shape_sigma", "step")
         checks.within(self, 0, 1, "scan_weight", "min_matched")
         checks.within(self, -1, 1, "min_normal_dot")

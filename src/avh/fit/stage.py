@@ -28,7 +28,7 @@ import functools
 import logging
 import time
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -239,7 +239,8 @@ def fit_shape(fitter: Fitter) -> np.ndarray:
     else:
         fits = [capture.fits[f] for f in frames]
         try:
-            result = refine(fitter.body, fits, [fitter.target(f) for f in frames], shape, config, True)
+            wide = replace(config, clothes_tolerance=config.shape_clothes_tolerance)
+            result = refine(fitter.body, fits, [fitter.target(f) for f in frames], shape, wide, True)
         except AvhError as exc:  # FitError included
             record.update(refined=False, reason=f"{exc}: kept the provided shape")
         else:
