@@ -1,9 +1,13 @@
 import numpy as np
 import pytest
 
+from avh.bake.frame import BakeConfig, prepare_layout
 from avh.geometry.mesh import Mesh
 from avh.geometry.primitives import sphere_direction, uv_sphere
 from avh.geometry.uv import texel_centres
+
+BODY_RADIUS = 0.95
+"""Radius of the sphere that stands in for the body (:func:`body`)."""
 
 
 def _direction_color(d: np.ndarray) -> np.ndarray:
@@ -28,3 +32,15 @@ def scan_sphere() -> Mesh:
 def direction_color():
     """The color function of :func:`scan_sphere`'s texture."""
     return _direction_color
+
+
+@pytest.fixture(scope="module")
+def body() -> Mesh:
+    """A sphere of radius ``BODY_RADIUS`` that stands in for the body."""
+    return uv_sphere(32, 64, BODY_RADIUS)
+
+
+@pytest.fixture(scope="module")
+def layout(body):
+    """The body sphere's bake layout at 64²."""
+    return prepare_layout(body, BakeConfig(resolution=64))

@@ -9,25 +9,13 @@ from avh.bake.frame import (
     BakeConfig,
     BakeError,
     bake_frame,
-    prepare_layout,
 )
 from avh.bake.maps import write_frame
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
 from avh.geometry.primitives import uv_sphere
 from avh.storage import read_exr, read_png
-
-BODY_RADIUS = 0.95
-
-
-@pytest.fixture(scope="module")
-def body() -> Mesh:
-    return uv_sphere(32, 64, BODY_RADIUS)
-
-
-@pytest.fixture(scope="module")
-def layout(body):
-    return prepare_layout(body, BakeConfig(resolution=64))
+from bake.conftest import BODY_RADIUS
 
 
 def _truth(layout, body):

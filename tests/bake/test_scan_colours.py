@@ -4,12 +4,10 @@ point), and an atlas packed from several materials (each face samples its own im
 import numpy as np
 import pytest
 
-from avh.bake.frame import BakeConfig, bake_frame, prepare_layout
+from avh.bake.frame import BakeConfig, bake_frame
 from avh.geometry.mesh import Mesh
 from avh.geometry.primitives import uv_sphere
 from avh.geometry.texture import pack_textures, surface_colors
-
-BODY_RADIUS = 0.95
 
 
 def _linear_colour(x: np.ndarray) -> np.ndarray:
@@ -17,16 +15,6 @@ def _linear_colour(x: np.ndarray) -> np.ndarray:
     return (
         127.5 + 120.0 * np.asarray(x, np.float64) @ np.array([[1, 0, 0], [0, 0.5, -0.5], [0.3, 0.6, 0.7]]).T
     )
-
-
-@pytest.fixture(scope="module")
-def body() -> Mesh:
-    return uv_sphere(32, 64, BODY_RADIUS)
-
-
-@pytest.fixture(scope="module")
-def layout(body):
-    return prepare_layout(body, BakeConfig(resolution=64))
 
 
 def test_vertex_colours_bake_to_their_function_of_position(body, layout):
