@@ -7,9 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from avh.bake.align import AlignConfig, align_frame, aligned_fit, frame_colours, reference
+from avh.bake.align import AlignConfig, ScanColours, align_frame, aligned_fit, reference, sample
 from avh.body.fit import FrameFit, posed_root
-from avh.geometry.mesh import Mesh
+from avh.geometry.engine import tangent_frames
+from avh.geometry.mesh import Mesh, normalize
 from avh.geometry.uv import texel_map
 
 RES = 128
@@ -40,21 +41,19 @@ def setup(anny_body):
         "displacement": np.zeros((3, RES, RES), np.float32),
     }
     truth = FrameFit(pose, np.zeros(3, np.float32), np.zeros(3, np.float32))
-    ref = reference(
-        [frame_colours(body, shape, truth, scan, texels, maps)], [np.ones(len(texels.texels))], texels
-    )
-    return body, shape, truth, scan, texels, maps, ref
+    rows = sample(texels, 6000)
+    seen = ScanColours(scan).at(texels.matrix[rows] @ posed_root(body, shape, truth.pose)).colour
+    ref = reference([seen], [np.ones(len(rows))])
+    return body, shape, truth, scan, texels, rows, maps, ref
 
 
 def test_a_twist_of_the_limbs_is_brought_back(setup):
-    body, shape, truth, scan, texels, maps, ref = setup
+    body, shape, truth, scan, texels, rows, maps, ref = setup
     twisted = truth.pose.copy()
     for joint, axis in (("left_elbow", 0), ("right_knee", 2), ("spine2", 2)):  # about each limb's own axis
         twisted[_joint(body, joint), axis] += np.radians(3.0)
     start = dataclasses.replace(truth, pose=twisted)
-    fit, stats = align_frame(
-        body, shape, start, scan, texels, maps, ref, AlignConfig(iterations=10, texels=6000)
-    )
+    fit, _, stats = align_frame(body, shape, start, scan, texels, rows, maps, ref, AlignConfig(iterations=10))
 
     def error_mm(f: FrameFit) -> float:  # twists trade between joints: the surface is the judge
         return float(np.linalg.norm(posed_root(body, shape, f.pose) - scan.vertices, axis=1).mean() * 1000)
@@ -64,13 +63,12 @@ def test_a_twist_of_the_limbs_is_brought_back(setup):
 
 
 def test_a_slide_of_the_root_along_the_surface_is_brought_back(setup):
-    body, shape, truth, scan, texels, maps, ref = setup
+    body, shape, truth, scan, texels, rows, maps, ref = setup
     # the body slid 4 mm sideways (scan fixed): the geometry barely changes, the colours do
     start = dataclasses.replace(truth, translation=np.array([0.004, 0.0, 0.0], np.float32))
     scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
-    fit, _ = align_frame(
-        body, shape, start, scan_seen, texels, maps, ref, AlignConfig(iterations=10, texels=6000)
-    )
+    config = AlignConfig(iterations=10)
+    fit, _, _ = align_frame(body, shape, start, scan_seen, texels, rows, maps, ref, config)
     assert np.linalg.norm(fit.translation) < 0.001
 
 
@@ -82,3 +80,21 @@ def test_the_aligned_fit_moves_the_root_frame_by_the_rigid_change():
     moved = aligned_fit(fit, delta, 6)
     np.testing.assert_allclose(moved.translation, [1.0, 1.02, 1.0], atol=1e-6)  # 2 · R_z(90°) · τ
     np.testing.assert_allclose(moved.global_rotation, fit.global_rotation, atol=1e-6)
+
+
+def test_the_colour_gradient_through_the_atlas_matches_differences_along_the_scan(setup):
+    """The reference implementation: central differences of closest-point lookups along the surface."""
+    body, shape, truth, scan, texels, rows, maps, ref = setup
+    colours = ScanColours(scan)
+    look = colours.at(texels.matrix[rows[::10]] @ posed_root(body, shape, truth.pose))
+    step = 5e-4
+    dcdx = colours.gradient(look, step)
+    t1, _ = tangent_frames(normalize(look.normal).astype(np.float64))
+    plus, minus = colours.at(look.point + step * t1), colours.at(look.point - step * t1)
+    along = (plus.colour - minus.colour) / (2 * step)
+    ours = np.einsum("kcj,kj->kc", dcdx, t1)
+    scale = np.abs(along).mean()
+    assert scale > 10.0  # the pattern changes fast: per metre, colours in [0, 1]
+    assert np.median(np.abs(ours - along)) < 0.05 * scale
+    normal_part = np.einsum("kcj,kj->kc", dcdx, normalize(look.normal))
+    assert np.abs(normal_part).max() < 1e-5 * scale  # nothing along the normal

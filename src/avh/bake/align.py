@@ -2,17 +2,18 @@
 agree with a reference texture (beyond the paper, which aligns by geometry only).
 
 A geometric fit cannot see a limb's twist about its own axis nor a slide of the body along the surface,
-but the scan's texture does. For one frame, a sample of its confident texels k (body points p_k of the
-shadow mesh, the bake's displacement d_k) look the scan up at x_k = p_k + d_k; the joint rotations θ and
-a rigid change (ω, τ) of the root frame move p_k. Gauss–Newton with the body linearised at the fit
-(:func:`avh.fit.refine.linearize`) minimises
+but the scan's texture does. A sample of the layout's texels k, the same in every frame (:func:`sample`),
+is looked at: where a frame is confident, its body point p_k (shadow mesh) and bake displacement d_k
+look the scan up at x_k = p_k + d_k; the joint rotations θ and a rigid change (ω, τ) of the root frame
+move p_k. Gauss–Newton with the body linearised at the fit (:func:`avh.fit.refine.linearize`) minimises
 
     E = Σ_k κ_k ρ(|c(x_k) − c̄_k|² / σ_c²) + w_g Σ_k κ_k (n_k · (x_k − q_k))² / σ_g² + w_p Σ_j |Δθ_j|² / σ_p²
 
 where c is the scan's colour at the closest scan point q_k, c̄ the reference (the κ-weighted mean of
-the frames' textures), ρ a Cauchy kernel, and the colour gradient along the scan surface comes from
-central differences of lookups ``step`` apart. The reference is estimated again from the aligned frames
-(:func:`reference`) ``rounds`` times.
+the frames' colours at the sample), ρ a Cauchy kernel. The colour's gradient along the scan comes from
+the scan's texture atlas: central differences ``step`` apart along the surface, taken in the atlas
+through the UV map of the scan triangle (no further closest-point queries). The reference is estimated
+again from the aligned frames (:func:`reference`) ``rounds`` times.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from avh.body.fit import FrameFit, posed_root
 from avh.fit.refine import linearize
 from avh.geometry.engine import RayEngine, tangent_frames
 from avh.geometry.mesh import Mesh, interpolate, normalize
-from avh.geometry.texture import atlas_sample
+from avh.geometry.texture import atlas_coverage, covered_sample
 from avh.geometry.uv import TexelMap
 
 
@@ -43,7 +44,8 @@ class AlignConfig:
     iterations: int = 10
     """Gauss–Newton iterations per frame and round."""
     texels: int = 6000
-    """Confident texels sampled per frame for the photometric term."""
+    """Texels of the body's layout looked at (the same in every frame); those a frame sees with
+    κ ≥ min_confidence take part."""
     colour_scale: float = 0.08
     """σ_c: scale of the Cauchy kernel on the colour residual (colours in [0, 1])."""
     geometry_scale: float = 0.002
@@ -67,21 +69,73 @@ class AlignConfig:
         checks.within(self, 0, 1, "min_confidence")
 
 
+def sample(texels: TexelMap, n: int, seed: int = 0) -> np.ndarray:
+    """(n,) sorted rows of ``texels``' valid texels (all of them if fewer): the texels the alignment
+    looks at in every frame."""
+    count = len(texels.texels)
+    if count <= n:
+        return np.arange(count)
+    return np.sort(np.random.default_rng(seed).choice(count, n, replace=False))
+
+
+@dataclass
+class Lookup:
+    """The scan at the closest points of some query points."""
+
+    colour: np.ndarray
+    """(N, 3) in [0, 1]."""
+    point: np.ndarray
+    normal: np.ndarray
+    face: np.ndarray
+    uv: np.ndarray
+
+
 class ScanColours:
-    """Colours of a textured scan (root frame) at the closest scan point of any point, in [0, 1]."""
+    """Colours of a textured scan (root frame) at the closest scan point of any point, and their gradient
+    along the surface."""
 
     def __init__(self, scan: Mesh) -> None:
         assert scan.uv is not None and scan.uv_faces is not None and scan.texture is not None
-        self.scan = scan
-        self.engine = RayEngine(np.asarray(scan.vertices, np.float32), np.asarray(scan.faces, np.int64))
+        self.vertices = np.asarray(scan.vertices, np.float64)
+        self.faces = np.asarray(scan.faces, np.int64)
+        self.uv = np.asarray(scan.uv, np.float32)
+        self.uv_faces = np.asarray(scan.uv_faces, np.int64)
+        self.texture = np.asarray(scan.texture)
+        self.covered = atlas_coverage(self.uv, self.uv_faces, *self.texture.shape[:2])
+        self.engine = RayEngine(self.vertices.astype(np.float32), self.faces)
 
-    def at(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(N, 3) colours at the closest scan points of ``points``, those points and their normals."""
+    def _colour(self, uv: np.ndarray) -> np.ndarray:
+        return covered_sample(self.texture, self.covered, uv) / 255.0
+
+    def at(self, points: np.ndarray) -> Lookup:
+        """The scan at the closest scan points of ``points`` (N, 3)."""
         hits = self.engine.closest(points)
-        assert hits.point is not None and self.scan.uv is not None and self.scan.uv_faces is not None
-        uv = interpolate(np.asarray(self.scan.uv, np.float32), self.scan.uv_faces, hits.face, hits.bary)
-        colour = atlas_sample(np.asarray(self.scan.texture), self.scan.uv, self.scan.uv_faces, uv) / 255.0
-        return colour, hits.point, hits.normal
+        assert hits.point is not None
+        uv = interpolate(self.uv, self.uv_faces, hits.face, hits.bary)
+        return Lookup(self._colour(uv), hits.point, hits.normal, np.maximum(hits.face, 0), uv)
+
+    def gradient(self, look: Lookup, step: float) -> np.ndarray:
+        """(N, 3, 3) ∂c/∂x at a lookup's points: zero along the normal, central differences ``step``
+        apart along two tangents, taken in the atlas through each triangle's UV map."""
+        corners = self.vertices[self.faces[look.face]]
+        edges = np.stack([corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=2)  # (N,3,2)
+        corner_uv = self.uv[self.uv_faces[look.face]].astype(np.float64)
+        uv_edges = np.stack([corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]], axis=2)
+        gram = np.einsum("nki,nkj->nij", edges, edges)
+        det = gram[:, 0, 0] * gram[:, 1, 1] - gram[:, 0, 1] ** 2
+        ok = det > 1e-24
+        adjugate = [gram[:, 1, 1], -gram[:, 0, 1], -gram[:, 1, 0], gram[:, 0, 0]]
+        inverse = np.stack(adjugate, 1).reshape(-1, 2, 2)
+        inverse /= np.where(ok, det, 1.0)[:, None, None]
+        # (N, 2, 3) d(uv)/dx within the triangle's plane: G (EᵀE)⁻¹ Eᵀ
+        uv_map = uv_edges @ inverse @ edges.transpose(0, 2, 1) * ok[:, None, None]
+        t1, t2 = tangent_frames(normalize(look.normal).astype(np.float64))
+        dcdx = np.zeros((len(look.face), 3, 3))
+        for t in (t1, t2):
+            duv = np.einsum("nij,nj->ni", uv_map, t) * step
+            slope = (self._colour(look.uv + duv) - self._colour(look.uv - duv)) / (2 * step)
+            dcdx += slope[:, :, None] * t[:, None, :]
+        return dcdx
 
 
 def _skew_columns(points: np.ndarray) -> np.ndarray:
@@ -100,6 +154,7 @@ class _Problem:
     """(K, 3, P) ∂x/∂Δ."""
     d: np.ndarray
     weight: np.ndarray
+    """(K,) κ, normalised to sum 1."""
     target: np.ndarray
     n_pose: int
 
@@ -116,38 +171,48 @@ def _problem(
     displacement: np.ndarray,
     weight: np.ndarray,
     target: np.ndarray,
-    step: float,
 ) -> _Problem:
     rest, jac = linearize(
         body,
         torch.as_tensor(pose, dtype=torch.float64),
         torch.as_tensor(shape, dtype=torch.float64),
         False,
-        step,
+        1e-3,
     )
     m = texels.matrix[rows]
     p = np.asarray(m @ rest.numpy(), np.float64)
     n_pose = jac.shape[-1]
     jp = np.asarray(m @ jac.numpy().reshape(len(rest), -1), np.float64).reshape(len(rows), 3, n_pose)
     rigid = np.concatenate([_skew_columns(p), np.broadcast_to(np.eye(3), (len(rows), 3, 3))], axis=2)
-    return _Problem(p, np.concatenate([jp, rigid], axis=2), displacement, weight, target, n_pose)
+    jacobian = np.concatenate([jp, rigid], axis=2)
+    return _Problem(p, jacobian, displacement, weight / weight.sum(), target, n_pose)
 
 
-def _energy_terms(
-    problem: _Problem, colours: ScanColours, delta: np.ndarray, config: AlignConfig
-) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The energy at ``delta`` and what Gauss–Newton needs there: colour residuals, their robust weights,
-    the point-to-plane residuals and the scan normals."""
+@dataclass
+class _State:
+    """The energy at some Δ and what Gauss–Newton needs there."""
+
+    energy: float
+    residual: np.ndarray
+    """(K, 3) colour residuals."""
+    robust: np.ndarray
+    """(K,) the Cauchy kernel's weights (times κ)."""
+    geometry: np.ndarray
+    """(K,) point-to-plane residuals / σ_g."""
+    look: Lookup
+
+
+def _state(problem: _Problem, colours: ScanColours, delta: np.ndarray, config: AlignConfig) -> _State:
     x = problem.points(delta)
-    colour, q, normal = colours.at(x)
-    r = colour - problem.target
+    look = colours.at(x)
+    r = look.colour - problem.target
     s2 = (r * r).sum(1) / config.colour_scale**2
-    geo = np.einsum("ij,ij->i", normal, x - q) / config.geometry_scale
-    w = problem.weight / problem.weight.sum()
+    geo = np.einsum("ij,ij->i", look.normal, x - look.point) / config.geometry_scale
+    w = problem.weight
     pose = delta[: problem.n_pose].reshape(-1, 3)
-    prior = config.pose_weight * (pose**2).sum(1).sum() / np.radians(config.pose_sigma_deg) ** 2
+    prior = config.pose_weight * (pose**2).sum() / np.radians(config.pose_sigma_deg) ** 2
     energy = float((w * np.log1p(s2)).sum() + config.geometry_weight * (w * geo * geo).sum() + prior)
-    return energy, r, w / (1.0 + s2), geo, normal
+    return _State(energy, r, w / (1.0 + s2), geo, look)
 
 
 def align_pose(
@@ -158,41 +223,29 @@ def align_pose(
     delta = np.zeros(n)
     prior = np.zeros(n)
     prior[: problem.n_pose] = config.pose_weight / np.radians(config.pose_sigma_deg) ** 2
-    energy, r, wc, geo, normal = _energy_terms(problem, colours, delta, config)
-    start, damping = energy, 1e-3
+    state = _state(problem, colours, delta, config)
+    start, damping = state.energy, 1e-3
+    wg = config.geometry_weight * problem.weight
     for _ in range(config.iterations):
-        x = problem.points(delta)
-        t1, t2 = tangent_frames(normalize(normal).astype(np.float64))
-        grad = []
-        for t in (t1, t2):
-            plus, _, _ = colours.at(x + config.step * t)
-            minus, _, _ = colours.at(x - config.step * t)
-            grad.append((plus - minus) / (2 * config.step))
-        # ∂c/∂x = Σ_t ∂c/∂t tᵀ (colour changes only along the surface): (K, 3, 3)
-        dcdx = np.einsum("kc,kj->kcj", grad[0], t1) + np.einsum("kc,kj->kcj", grad[1], t2)
-        jac = problem.jacobian
-        jc = (
-            sum(dcdx[:, :, j, None] * jac[:, None, j, :] for j in range(3)).reshape(-1, n)
-            / config.colour_scale
-        )
-        jg = sum(normal[:, j, None] * jac[:, j, :] for j in range(3)) / config.geometry_scale
-        wg = config.geometry_weight * problem.weight / problem.weight.sum()
-        sc = np.repeat(wc, 3)
-        h = (jc * sc[:, None]).T @ jc + (jg * wg[:, None]).T @ jg
-        g = (jc * sc[:, None]).T @ (r / config.colour_scale).ravel() + (jg * wg[:, None]).T @ geo
-        h += np.diag(prior)
-        g += prior * delta
+        dcdx = colours.gradient(state.look, config.step)
+        jc = np.einsum("kcj,kjp->kcp", dcdx, problem.jacobian).reshape(-1, n) / config.colour_scale
+        jg = np.einsum("kj,kjp->kp", state.look.normal.astype(np.float64), problem.jacobian)
+        jg /= config.geometry_scale
+        sc = np.repeat(state.robust, 3)
+        h = (jc * sc[:, None]).T @ jc + (jg * wg[:, None]).T @ jg + np.diag(prior)
+        g = (jc * sc[:, None]).T @ (state.residual / config.colour_scale).ravel()
+        g += (jg * wg[:, None]).T @ state.geometry + prior * delta
         while damping < 1e6:
             trial = delta - np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), g)
-            e, r2, wc2, geo2, normal2 = _energy_terms(problem, colours, trial, config)
-            if e < energy:
-                delta, energy, r, wc, geo, normal = trial, e, r2, wc2, geo2, normal2
+            moved = _state(problem, colours, trial, config)
+            if moved.energy < state.energy:
+                delta, state = trial, moved
                 damping = max(damping / 3, 1e-6)
                 break
             damping *= 4
         else:
             break
-    return delta, {"energy_before": start, "energy_after": energy}
+    return delta, {"energy_before": start, "energy_after": state.energy}
 
 
 def aligned_fit(fit: FrameFit, delta: np.ndarray, n_pose: int) -> FrameFit:
@@ -206,57 +259,58 @@ def aligned_fit(fit: FrameFit, delta: np.ndarray, n_pose: int) -> FrameFit:
     return FrameFit(pose, global_rotation, (fit.translation + move).astype(np.float32), fit.scale)
 
 
+def _seen(texels: TexelMap, rows: np.ndarray, maps: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """κ (S,) and displacement (S, 3) of a frame's bake at the sample ``rows``."""
+    flat = texels.texels[rows]
+    kappa = maps["confidence"][0].ravel()[flat].astype(np.float64)
+    displacement = maps["displacement"].transpose(1, 2, 0).reshape(-1, 3)[flat].astype(np.float64)
+    return kappa, displacement
+
+
 def align_frame(
     body: BodyModel,
     shape: np.ndarray,
     fit: FrameFit,
     scan_root: Mesh,
     texels: TexelMap,
+    rows: np.ndarray,
     maps: dict[str, np.ndarray],
     reference: np.ndarray,
     config: AlignConfig,
-    seed: int = 0,
-) -> tuple[FrameFit, dict[str, float]]:
-    """The fit of one frame aligned to the ``reference`` texture ((R, R, 3) in [0, 1], NaN where
-    unknown): ``scan_root`` is the scan in the fit's root frame, ``maps`` the frame's bake with that fit
+) -> tuple[FrameFit, np.ndarray, dict[str, float]]:
+    """The fit of one frame aligned to the ``reference`` colours (S, 3) at the sample ``rows`` (NaN where
+    unknown), and the frame's colours there with the aligned fit (for the next reference):
+    ``scan_root`` is the scan in the fit's root frame, ``maps`` the frame's bake with that fit
     (``confidence``, ``displacement`` as :func:`~avh.bake.maps.read_maps` gives them)."""
-    flat = texels.texels
-    kappa = maps["confidence"][0].ravel()[flat]
-    known = np.isfinite(reference.reshape(-1, 3)[flat]).all(axis=1)
-    rows = np.flatnonzero((kappa >= config.min_confidence) & known)
-    if len(rows) > config.texels:
-        rows = np.sort(np.random.default_rng(seed).choice(rows, config.texels, replace=False))
-    displacement = maps["displacement"].transpose(1, 2, 0).reshape(-1, 3)[flat[rows]].astype(np.float64)
-    target = reference.reshape(-1, 3)[flat[rows]].astype(np.float64)
-    problem = _problem(body, shape, fit.pose, texels, rows, displacement, kappa[rows], target, 1e-3)
-    delta, stats = align_pose(problem, ScanColours(scan_root), config)
-    stats["texels"] = float(len(rows))
-    stats["pose_change_deg"] = float(
-        np.degrees(np.linalg.norm(delta[: problem.n_pose].reshape(-1, 3), axis=1)).mean()
-    )
-    return aligned_fit(fit, delta, problem.n_pose), stats
+    kappa, displacement = _seen(texels, rows, maps)
+    use = np.flatnonzero((kappa >= config.min_confidence) & np.isfinite(reference).all(axis=1))
+    colours = ScanColours(scan_root)
+    stats: dict[str, float] = {"texels": float(len(use))}
+    delta = np.zeros(3 * len(body.pose_joints) + 6)
+    if len(use):
+        problem = _problem(
+            body, shape, fit.pose, texels, rows[use], displacement[use], kappa[use], reference[use]
+        )
+        delta, found = align_pose(problem, colours, config)
+        stats |= found
+    n_pose = 3 * len(body.pose_joints)
+    stats["pose_change_deg"] = float(np.degrees(np.linalg.norm(delta[:n_pose].reshape(-1, 3), axis=1)).mean())
+    aligned = aligned_fit(fit, delta, n_pose)
+    # the aligned body in the old root frame (R_ω p + τ), where the scan is
+    turn = roma.rotvec_to_rotmat(torch.as_tensor(delta[n_pose : n_pose + 3])).numpy()
+    p = texels.matrix[rows] @ posed_root(body, shape, aligned.pose).astype(np.float64)
+    return aligned, colours.at((p + displacement) @ turn.T + delta[n_pose + 3 :]).colour, stats
 
 
-def frame_colours(
-    body: BodyModel,
-    shape: np.ndarray,
-    fit: FrameFit,
-    scan_root: Mesh,
-    texels: TexelMap,
-    maps: dict[str, np.ndarray],
-) -> np.ndarray:
-    """(N, 3) the scan's colours seen at every valid texel with the fit's body (points p + d), in [0, 1]:
-    the frame's texture as a bake with that fit would see it, for the reference."""
-    p = texels.sample(posed_root(body, shape, fit.pose)).astype(np.float64)
-    d = maps["displacement"].transpose(1, 2, 0).reshape(-1, 3)[texels.texels]
-    colour, _, _ = ScanColours(scan_root).at(p + d)
-    return colour
+def baked_colours(texels: TexelMap, rows: np.ndarray, maps: dict[str, np.ndarray]) -> np.ndarray:
+    """(S, 3) a frame's baked texture at the sample ``rows``, in [0, 1]: its colours with the fit it was
+    baked with, for the first reference."""
+    return maps["texture"].reshape(3, -1)[:, texels.texels[rows]].T / 255.0
 
 
-def reference(colours: list[np.ndarray], weights: list[np.ndarray], texels: TexelMap) -> np.ndarray:
-    """(R, R, 3) the κ-weighted mean of the frames' texel colours (N, 3) with weights (N,); NaN where no
-    frame has weight."""
+def reference(colours: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:
+    """(S, 3) the κ-weighted mean of the frames' colours (S, 3) with weights (S,); NaN where no frame
+    has weight."""
     total = np.sum([w[:, None] * c for c, w in zip(colours, weights, strict=True)], axis=0)
     weight = np.sum(weights, axis=0)
-    mean = np.where(weight[:, None] > 0, total / np.maximum(weight, 1e-12)[:, None], np.nan)
-    return texels.image(mean.astype(np.float32), fill=np.nan)
+    return np.where(weight[:, None] > 0, total / np.maximum(weight, 1e-12)[:, None], np.nan)

@@ -23,14 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from avh.bake.align import AlignConfig, align_frame, frame_colours, reference
+from avh.bake.align import AlignConfig, align_frame, baked_colours, reference, sample
 from avh.bake.maps import read_maps
 from avh.bake.stage import OWNED, BakeResult, BakeStageConfig, FrameBaker, bake_settings, open_bake
 from avh.bake.stage import run as bake
 from avh.body.fit import FrameFit
 from avh.capture.fits import FitSource, FolderFits
 from avh.capture.layout import frame_name, write_fit
-from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import load_scan
 from avh.resume import open_stage
 from avh.storage import write_json
@@ -69,24 +68,20 @@ def align_frames(
 ) -> dict[int, FrameFit]:
     """The fits of ``frames`` (baked by ``baker``) aligned; their statistics in ``folder/align.json``."""
     body, shape, texels = baker.body, baker.shape.numpy(), baker.layout.texels
+    rows = sample(texels, config.texels)
     maps = {f: read_maps(baker.frame_dir(f), baker.config.resolution) for f in frames}
     fits = {f: baker.fits.fit(f) for f in frames}
-
-    def scan_root(frame: int, scan: Mesh | None = None) -> Mesh:  # in the frame's current root frame
-        scan = scan or load_scan(baker.capture.scans[frame])
-        return dataclasses.replace(scan, vertices=fits[frame].to_root(scan.vertices))
-
-    weights = [m["confidence"][0].ravel()[texels.texels] for m in maps.values()]
-    colours = {f: frame_colours(body, shape, fits[f], scan_root(f), texels, maps[f]) for f in frames}
+    weights = [m["confidence"][0].ravel()[texels.texels[rows]] for m in maps.values()]
+    colours = {f: baked_colours(texels, rows, maps[f]) for f in frames}
     stats: dict[str, dict[str, float]] = {}
     for k in range(config.rounds):
-        ref = reference([colours[f] for f in frames], weights, texels)
+        ref = reference([colours[f] for f in frames], weights)
         for f in frames:
-            world = load_scan(baker.capture.scans[f])  # once per frame and round
-            fits[f], stats[frame_name(f)] = align_frame(
-                body, shape, fits[f], scan_root(f, world), texels, maps[f], ref, config, seed=f
+            scan = load_scan(baker.capture.scans[f])  # once per frame and round
+            scan = dataclasses.replace(scan, vertices=fits[f].to_root(scan.vertices))
+            fits[f], colours[f], stats[frame_name(f)] = align_frame(
+                body, shape, fits[f], scan, texels, rows, maps[f], ref, config
             )
-            colours[f] = frame_colours(body, shape, fits[f], scan_root(f, world), texels, maps[f])
         changes = [s["pose_change_deg"] for s in stats.values()]
         log.info(
             "alignment round %d: mean joint change %.2f°", k + 1, float(np.mean(changes)) if changes else 0

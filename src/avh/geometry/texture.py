@@ -53,7 +53,14 @@ def atlas_sample(
     the others are dropped and the rest renormalised, so lookups near chart borders do not blend in the
     background (the same as dilating the atlas by nearest-texel fill, for the texels a lookup reads)."""
     h, w = texture.shape[:2]
-    covered = atlas_coverage(uv, uv_faces, h, w).ravel()
+    return covered_sample(texture, atlas_coverage(uv, uv_faces, h, w), query_uv)
+
+
+def covered_sample(texture: np.ndarray, covered: np.ndarray, query_uv: np.ndarray) -> np.ndarray:
+    """:func:`atlas_sample` with the atlas' coverage (H, W) given (:func:`atlas_coverage`), for many
+    lookups in one atlas."""
+    h, w = texture.shape[:2]
+    covered = covered.ravel()
     flat = texture.reshape(-1, 3)
     px = query_uv[:, 0] * w - 0.5
     py = (1.0 - query_uv[:, 1]) * h - 0.5
