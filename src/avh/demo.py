@@ -23,7 +23,7 @@ from typing import Any
 
 from avh import checks
 from avh.bake.frame import BakeConfig
-from avh.bake.stage import BakeStageConfig
+from avh.bake.stage import UNALIGNED, BakeResult, BakeStageConfig
 from avh.capture.layout import Capture, frame_name, read_capture
 from avh.clock import Laps
 from avh.config import PRESETS, stage_config
@@ -36,7 +36,7 @@ from avh.fit.stage import RefinedFits, frame_records, truth_means
 from avh.model.train import TrainResult
 from avh.model.truth import held_out_frames, true_poses
 from avh.parallel import ExecutorConfig
-from avh.storage import write_json
+from avh.storage import read_result, write_json
 
 ANIMATED = 3
 """Held-out poses the demo animates: frames away from training, in poses no training frame has."""
@@ -58,9 +58,13 @@ class DemoConfig:
     """Frames fitted and baked in parallel (processes)."""
     seed: int = 0
     """Seed of the capture, selection and training."""
+    align: str = "pose"
+    """'pose': the bake aligns each chosen frame's pose to the frames' mean texture (photometric) and bakes
+    it again; 'none': the paper's bake (the ablation)."""
 
     def __post_init__(self) -> None:
         checks.one_of(self, "preset", PRESETS)
+        checks.one_of(self, "align", ("none", "pose"))
         checks.at_least(self, 1, "frames", "workers")
         checks.at_least(self, 0, "seed")
 
@@ -74,6 +78,8 @@ class DemoResult:
     bake: dict[str, Any]
     fit: dict[str, Any]
     bake_metrics: dict[str, float]
+    bake_metrics_unaligned: dict[str, float] | None
+    """With the alignment: the bake's figures before it (``OUT/bake/unaligned``)."""
     train: dict[str, Any]
     evaluation: dict[str, dict[str, float]]
     evaluation_truth: dict[str, dict[str, float]] | None
@@ -125,6 +131,7 @@ def run(config: DemoConfig) -> DemoResult:
         bake={"frames": len(bake.frames), "failed": bake.failed, "mean_confidence": bake.mean_confidence},
         fit={"frames": len(frame_records(out / "fits")), "truth": fit_truth},
         bake_metrics=bake.truth,
+        bake_metrics_unaligned=_unaligned_metrics(out / "bake"),
         train={"epochs": result.epochs, "best_val_loss": result.best_val_loss},
         evaluation=evaluation.metrics,
         evaluation_truth=evaluation.truth.get("metrics"),
@@ -168,10 +175,14 @@ def _capture_and_dataset(config: DemoConfig, clock: Laps) -> tuple[Capture, Data
     synthetic.run(synth)
     clock.lap("capture")
 
-    log.info("2/5 pose selection; fits refined and frames baked on demand at %d²", bake_config.resolution)
+    log.info(
+        "2/5 pose selection; fits refined and frames baked on demand at %d² (alignment: %s)",
+        bake_config.resolution,
+        config.align,
+    )
     fits = RefinedFits(synth.out, out / "fits", stage_config(FitConfig, "fit", preset))
     executor = ExecutorConfig(workers=config.workers)
-    stage = BakeStageConfig(synth.out, out / "bake", executor=executor, bake=bake_config)
+    stage = BakeStageConfig(synth.out, out / "bake", executor=executor, bake=bake_config, align=config.align)
     dataset = build.run(build.DatasetStageConfig(stage, select), fits)
     clock.lap("fit_bake")
     fit_truth = truth_means(frame_records(out / "fits").values())
@@ -181,6 +192,12 @@ def _capture_and_dataset(config: DemoConfig, clock: Laps) -> tuple[Capture, Data
     capture = read_capture(synth.out)
     selection_figures(capture, dataset.selection.train, select.features, out / "figures")
     return capture, dataset, select
+
+
+def _unaligned_metrics(bake: Path) -> dict[str, float] | None:
+    """The figures against the truth of the bake before the alignment, if there was one."""
+    record = bake / UNALIGNED / "bake.json"
+    return read_result(record, BakeResult).truth if record.is_file() else None
 
 
 def _train(config: DemoConfig) -> TrainResult:

@@ -108,6 +108,38 @@ def test_selected_frames_bake_on_demand_into_a_dataset(tiny_capture, tmp_path):
     )
 
 
+def test_selected_frames_with_align_pose_make_a_dataset_of_the_aligned_bake(tiny_capture, tmp_path):
+    from avh.bake.align import AlignConfig
+
+    capture, _ = tiny_capture
+    select = SelectConfig(train=2, val=1, gap=0)
+    alignment = AlignConfig(rounds=1, iterations=3, texels=300)
+    stage = BakeStageConfig(
+        capture, tmp_path, bake=BakeConfig(resolution=32), align="pose", alignment=alignment
+    )
+    summary = build.run(build.DatasetStageConfig(stage, select)).bake
+    assert summary.fits == str(tmp_path / "aligned_fits")
+    before, after = (
+        json.loads((d / "selection.json").read_text()) for d in (tmp_path / "unaligned", tmp_path)
+    )
+    assert before == after  # the selection is made once, on the fits given
+    assert (
+        sorted(int(p.name) for p in (tmp_path / "frames").iterdir())
+        == summary.frames
+        == sorted(int(p.name) for p in (tmp_path / "unaligned" / "frames").iterdir())
+    )
+    aligned = json.loads((tmp_path / "aligned_fits" / "align.json").read_text())["frames"]
+    assert sorted(int(f) for f in aligned) == sorted(after["train"] + after["val"])
+    dataset = json.loads((tmp_path / "dataset.json").read_text())
+    moved = 0.0
+    for item in dataset["train"] + dataset["val"]:  # the dataset's poses are the aligned fits'
+        fit = json.loads((tmp_path / "aligned_fits" / f"{item['frame']:06d}.json").read_text())
+        np.testing.assert_allclose(item["pose"], fit["pose"], atol=1e-6)
+        provided = json.loads((capture / "fits" / f"{item['frame']:06d}.json").read_text())
+        moved = max(moved, float(np.abs(np.subtract(fit["pose"], provided["pose"])).max()))
+    assert moved > 1e-5
+
+
 def test_unknown_frames_are_an_error(tiny_capture, tmp_path):
     with pytest.raises(AvhError, match="no frame"):
         run(BakeStageConfig(tiny_capture[0], tmp_path, frames=[99], bake=BakeConfig(resolution=32)))

@@ -181,3 +181,27 @@ def test_the_bakes_error_maps_show_where_the_error_is(tmp_path):
     write_truth_error(frame_dir(tmp_path, 0), local)
     page = truth_error_figures(tmp_path, [0, 1])
     assert page.count("<img") == 2 and "tangential" in page and "over 1 frames" in page
+
+
+def test_the_bake_section_shows_the_figures_before_and_after_the_alignment(tmp_path):
+    from avh.bake.stage import BakeResult
+    from avh.dataset.index import DatasetIndex, Split
+    from avh.report.page import bake_section
+
+    def result(psnr: float, mm: float) -> BakeResult:
+        truth = {"coverage": 0.73, "psnr_confident_db": psnr, "surface_error_mean_mm": mm}
+        truth |= {
+            "surface_error_p95_mm": 2 * mm,
+            "common_tangential_mm": 1.2,
+            "per_frame_tangential_mm": mm / 3,
+        }
+        return BakeResult(str(tmp_path), "anny", {}, "fits", [0, 1], {}, 0.8, 1.0, truth)
+
+    split = Split([0], np.zeros((1, 23, 3), np.float32))
+    index = DatasetIndex(32, 23, split, split)
+    alone = bake_section(tmp_path, index, result(25.9, 1.79), None)
+    assert "before alignment" not in alone and "25.90" in alone
+    both = bake_section(tmp_path, index, result(27.6, 1.43), result(25.9, 1.79))
+    assert "before alignment" in both and "alignment)" in both
+    assert both.index("25.90") < both.index("27.60")  # before, then aligned
+    assert "1.79 / 3.58" in both and "1.20 / 0.48" in both

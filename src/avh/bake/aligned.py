@@ -15,9 +15,11 @@ kept.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import shutil
+from collections.abc import Iterator
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -25,7 +27,16 @@ import numpy as np
 
 from avh.bake.align import AlignConfig, align_frame, baked_colours, reference, sample
 from avh.bake.maps import read_maps
-from avh.bake.stage import OWNED, BakeResult, BakeStageConfig, FrameBaker, bake_settings, open_bake
+from avh.bake.stage import (
+    ALIGNED_FITS,
+    OWNED,
+    UNALIGNED,
+    BakeResult,
+    BakeStageConfig,
+    FrameBaker,
+    bake_settings,
+    open_bake,
+)
 from avh.bake.stage import run as bake
 from avh.body.fit import FrameFit
 from avh.capture.fits import FitSource, FolderFits
@@ -36,31 +47,40 @@ from avh.storage import write_json
 
 log = logging.getLogger("avh.bake")
 
-UNALIGNED = "unaligned"
-ALIGNED_FITS = "aligned_fits"
-
 
 def run(config: BakeStageConfig, fits: FitSource | None = None) -> BakeResult:
     """Bake ``config.frames`` with ``fits``, align every good frame's fit, and bake them again into
     ``config.out`` (layout in the module docstring)."""
+    with aligned_stage(config) as (first, last):
+        initial = bake(first, fits)
+        with open_bake(first, fits) as baker:
+            good = [f for f in initial.frames if f not in initial.failed]
+            write_aligned_fits(baker, initial.frames, good, config.alignment, Path(last.fits))
+        return bake(last)
+
+
+@contextlib.contextmanager
+def aligned_stage(config: BakeStageConfig) -> Iterator[tuple[BakeStageConfig, BakeStageConfig]]:
+    """The settings of the first bake (``OUT/unaligned``, with the fits given) and of the last (``OUT``,
+    with the aligned fits' folder), ``OUT`` held inside the block."""
     out = Path(config.out)
     first = replace(config, out=out / UNALIGNED, align="none")
-    folder = out / ALIGNED_FITS
-    settings = bake_settings(config.capture, FolderFits(folder), config.bake)
-    with open_stage(out, "bake", settings, config.force, OWNED):  # held throughout
-        return _run(config, first, folder, fits)
+    last = replace(config, align="none", fits=str(out / ALIGNED_FITS))
+    settings = bake_settings(config.capture, FolderFits(out / ALIGNED_FITS), config.bake)
+    with open_stage(out, "bake", settings, config.force, OWNED):
+        yield first, last
 
 
-def _run(config: BakeStageConfig, first: BakeStageConfig, folder: Path, fits: FitSource | None) -> BakeResult:
-    initial = bake(first, fits)
-    with open_bake(first, fits) as baker:
-        good = [f for f in initial.frames if f not in initial.failed]
-        fits_of = {f: baker.fits.fit(f) for f in initial.frames}
-        fits_of |= align_frames(baker, good, config.alignment, folder)
-        for f, fit in fits_of.items():
-            write_fit(folder / f"{frame_name(f)}.json", fit)
-        shutil.copyfile(baker.fits.path(), folder / "shape.json")
-    return bake(replace(config, align="none"), FolderFits(folder))
+def write_aligned_fits(
+    baker: FrameBaker, frames: list[int], good: list[int], config: AlignConfig, folder: Path
+) -> None:
+    """A fits folder of ``frames`` (baked by ``baker``): the ``good`` ones aligned, the others and the
+    shape as they were."""
+    fits_of = {f: baker.fits.fit(f) for f in frames}
+    fits_of |= align_frames(baker, good, config, folder)
+    for f, fit in fits_of.items():
+        write_fit(folder / f"{frame_name(f)}.json", fit)
+    shutil.copyfile(baker.fits.path(), folder / "shape.json")
 
 
 def align_frames(

@@ -269,7 +269,11 @@ def write_summary(baker: FrameBaker, stats: dict[int, dict[str, Any]]) -> BakeRe
     return result
 
 
-OWNED = ("frames", "bake.json", "metrics.json", "selection.json", "dataset.json", "unaligned", "aligned_fits")
+UNALIGNED = "unaligned"
+"""With ``--align pose``: the subfolder of the bake with the fits given, before the alignment."""
+ALIGNED_FITS = "aligned_fits"
+"""With ``--align pose``: the subfolder of the aligned fits (a fits folder)."""
+OWNED = ("frames", "bake.json", "metrics.json", "selection.json", "dataset.json", UNALIGNED, ALIGNED_FITS)
 """What a bake (and a dataset build) writes into its folder (``--force`` removes it)."""
 
 

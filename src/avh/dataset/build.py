@@ -6,6 +6,8 @@ OUT/frames/NNNNNN/   the maps of every frame the selection asked about (the bake
 OUT/bake.json        OUT/metrics.json   the bake's summary and figures against the truth
 OUT/selection.json   the chosen frames, clusters, distances, rejections
 OUT/dataset.json     the training and validation index (avh.dataset.index)
+OUT/unaligned/       with ``--align pose``: the selection's bake with the fits given, before the
+OUT/aligned_fits/    chosen frames' fits are aligned (avh.bake.aligned) and baked again into OUT
 ```
 With fits refined on demand (:class:`avh.fit.stage.RefinedFits`) only the frames the selection asks
 about are refined; the selection clusters the provided poses then.
@@ -13,11 +15,14 @@ about are refined; the selection clusters the provided poses then.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from avh import checks
+from avh.bake.aligned import aligned_stage, write_aligned_fits
 from avh.bake.stage import BakeResult, BakeStageConfig, FrameBaker, bake_frames, open_bake, write_summary
 from avh.capture.fits import FitSource
 from avh.dataset.index import DatasetIndex, Split, write_index
@@ -49,11 +54,31 @@ class DatasetResult:
 def run(config: DatasetStageConfig, fits: FitSource | None = None) -> DatasetResult:
     """Select the training and validation frames of ``config.bake.capture``, baking each frame the
     selection asks about into ``config.bake.out`` (layout in the module docstring)."""
+    if config.bake.align == "pose":
+        return _run_aligned(config, fits)
     with open_bake(config.bake, fits) as baker, session(config.bake.executor):
-        return _run(baker, config)
+        selection, bake = _select(baker, config)
+        _write_index(baker, config, selection)
+        return DatasetResult(selection, bake)
 
 
-def _run(baker: FrameBaker, config: DatasetStageConfig) -> DatasetResult:
+def _run_aligned(config: DatasetStageConfig, fits: FitSource | None) -> DatasetResult:
+    """The selection with bake on demand in ``OUT/unaligned``, the chosen frames' fits aligned
+    (:mod:`avh.bake.aligned`) and baked again into ``OUT``: the dataset's maps and poses are the
+    aligned ones."""
+    with aligned_stage(config.bake) as (first, last), session(config.bake.executor):
+        with open_bake(first, fits) as baker:
+            selection, initial = _select(baker, dataclasses.replace(config, bake=first))
+            good = selection.train + selection.val
+            write_aligned_fits(baker, initial.frames, good, config.bake.alignment, Path(last.fits))
+        with open_bake(last) as baker:
+            bake = _bake_selected(baker, config, selection)
+            _write_index(baker, config, selection)
+            return DatasetResult(selection, bake)
+
+
+def _select(baker: FrameBaker, config: DatasetStageConfig) -> tuple[Selection, BakeResult]:
+    """The selection, its frames baked (on demand) by ``baker``."""
     stage, select, source = config.bake, config.select, baker.fits
     frames = baker.capture.frames
     poses = np.stack([source.selection_pose(f) for f in frames])
@@ -66,8 +91,15 @@ def _run(baker: FrameBaker, config: DatasetStageConfig) -> DatasetResult:
         return bool(stats.get("ok")) and stats["mean_confidence"] >= select.min_confidence
 
     selection = select_frames(poses, frames, select, is_good, prefetch)
+    return selection, _bake_selected(baker, config, selection)
+
+
+def _bake_selected(baker: FrameBaker, config: DatasetStageConfig, selection: Selection) -> BakeResult:
+    """The selection's frames baked by ``baker`` (finished ones kept), its summary and
+    ``selection.json``; an error if no training or validation frame passed."""
+    select = config.select
     chosen = sorted(set(selection.train) | set(selection.val) | set(selection.rejected))
-    bake = write_summary(baker, bake_frames(baker, chosen, stage.executor))
+    bake = write_summary(baker, bake_frames(baker, chosen, config.bake.executor))
     write_json(baker.out / "selection.json", selection.to_json())
     for name, picked, wanted in (
         ("training", selection.train, select.train),
@@ -78,22 +110,25 @@ def _run(baker: FrameBaker, config: DatasetStageConfig) -> DatasetResult:
                 f"{baker.out / 'selection.json'}: no {name} frame passed the quality filter (mean confidence "
                 f"≥ {select.min_confidence:.3f}; the bake's failures are in bake.json)"
             )
+    return bake
 
+
+def _write_index(baker: FrameBaker, config: DatasetStageConfig, selection: Selection) -> None:
+    """``dataset.json``: the selection's frames with the poses of ``baker``'s fits."""
     n_joints = len(baker.body.pose_joints)
 
     def split(frames: list[int]) -> Split:
-        poses = np.array([source.fit(f).pose for f in frames], np.float32).reshape(-1, n_joints, 3)
+        poses = np.array([baker.fits.fit(f).pose for f in frames], np.float32).reshape(-1, n_joints, 3)
         return Split(frames, poses)
 
     index = DatasetIndex(
-        resolution=stage.bake.resolution,
+        resolution=config.bake.bake.resolution,
         n_joints=n_joints,
         train=split(selection.train),
         val=split(selection.val),
         capture=str(baker.capture.root.resolve()),
-        gap=select.gap,
+        gap=config.select.gap,
         body_model=baker.capture.body_model,
         shape=baker.shape.numpy(),
     )
     write_index(baker.out, index)
-    return DatasetResult(selection, bake)

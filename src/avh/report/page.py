@@ -14,7 +14,7 @@ import base64
 import contextlib
 import html
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from avh import checks
-from avh.bake.stage import BakeResult
+from avh.bake.stage import UNALIGNED, BakeResult
 from avh.capture.ingest import ImportResult
 from avh.dataset.index import DatasetIndex, read_index
 from avh.errors import AvhError
@@ -221,37 +221,44 @@ def fits_section(fits_dir: Path) -> str:
     )
 
 
-def bake_section(dataset: Path, index: DatasetIndex, bake: BakeResult) -> str:
+def bake_section(dataset: Path, index: DatasetIndex, bake: BakeResult, unaligned: BakeResult | None) -> str:
+    """The bake's figures; with the alignment (``unaligned``: the bake before it), before and after."""
     rows: list[list[Any]] = [
         ["frames baked", len(bake.frames)],
         ["mean confidence κ", f"{bake.mean_confidence or 0:.3f}"],
         ["seconds per frame", f"{bake.mean_seconds or 0:.2f}"],
         ["training / validation frames", f"{len(index.train.frames)} / {len(index.val.frames)}"],
     ]
+    aligned = " (photometric pose alignment)" if unaligned is not None else ""
     parts = [
-        _p(f"{dataset}: {index.resolution}² maps of the {index.body_model or '?'} body."),
+        _p(f"{dataset}: {index.resolution}² maps of the {index.body_model or '?'} body{aligned}."),
         table(["", "value"], rows),
     ]
     if bake.failed:
         parts.append(table(["failed frame", "reason"], [[f, why] for f, why in sorted(bake.failed.items())]))
     if bake.truth:
-        overall = bake.truth
+        bakes = [bake] if unaligned is None or not unaligned.truth else [unaligned, bake]
+        header = ["", "value"] if len(bakes) == 1 else ["", "before alignment", "aligned"]
         parts.append(_p("The baked maps against the ground truth:"))
-        parts.append(
-            table(
-                ["", "value"],
-                [
-                    ["coverage", f"{overall['coverage']:.1%}"],
-                    ["texture PSNR, confident texels (dB)", f"{overall['psnr_confident_db']:.2f}"],
-                    [
-                        "surface error, mean / p95 (mm)",
-                        f"{overall['surface_error_mean_mm']:.2f} / {overall['surface_error_p95_mm']:.2f}",
-                    ],
-                ],
-            )
-        )
+        parts.append(table(header, [[name, *(cell(b.truth) for b in bakes)] for name, cell in _TRUTH_ROWS]))
         parts.append(truth_error_figures(dataset, bake.frames))
     return _section("Bake", *parts)
+
+
+def _pair(truth: dict[str, float], first: str, second: str) -> str:
+    return f"{truth.get(first, np.nan):.2f} / {truth.get(second, np.nan):.2f}"
+
+
+_TRUTH_ROWS: list[tuple[str, Callable[[dict[str, float]], str]]] = [
+    ("coverage", lambda t: f"{t['coverage']:.1%}"),
+    ("texture PSNR, confident texels (dB)", lambda t: f"{t['psnr_confident_db']:.2f}"),
+    ("surface error, mean / p95 (mm)", lambda t: _pair(t, "surface_error_mean_mm", "surface_error_p95_mm")),
+    (
+        "tangential error common to the frames / per frame (mm)",
+        lambda t: _pair(t, "common_tangential_mm", "per_frame_tangential_mm"),
+    ),
+]
+"""The rows of the bake's table against the truth: name, and the cell from ``BakeResult.truth``."""
 
 
 def truth_error_figures(folder: Path, frames: list[int]) -> str:
@@ -440,6 +447,8 @@ def run(config: ReportConfig) -> Path:
     dataset = run_dataset(run)
     index = read_index(dataset)
     bake = read_result(dataset / "bake.json", BakeResult) if (dataset / "bake.json").is_file() else None
+    before = dataset / UNALIGNED / "bake.json"
+    unaligned = read_result(before, BakeResult) if bake is not None and before.is_file() else None
     capture_dir = Path(index.capture) if index.capture else None
     parts = [
         f"<h1>avh report: {html.escape(str(run))}</h1>",
@@ -447,10 +456,11 @@ def run(config: ReportConfig) -> Path:
     ]
     if capture_dir is not None and capture_dir.is_dir():
         parts.append(capture_section(capture_dir))
-    if bake is not None and Path(bake.fits).is_dir():
-        parts.append(fits_section(Path(bake.fits)))
+    fitted = unaligned or bake  # the aligned fits' folder holds no refinement records
+    if fitted is not None and Path(fitted.fits).is_dir():
+        parts.append(fits_section(Path(fitted.fits)))
     if bake is not None:
-        parts.append(bake_section(dataset, index, bake))
+        parts.append(bake_section(dataset, index, bake, unaligned))
     if figures is not None:
         pngs = sorted(Path(figures).glob("*.png"))
         parts.append(_section("Selection", *(figure(p, p.stem.replace("_", " ")) for p in pngs)))
