@@ -123,6 +123,7 @@ def test_selected_frames_with_align_pose_make_a_dataset_of_the_aligned_bake(tiny
         json.loads((d / "selection.json").read_text()) for d in (tmp_path / "unaligned", tmp_path)
     )
     assert before == after  # the selection is made once, on the fits given
+    assert open_dataset(tmp_path / "unaligned").train_frames == open_dataset(tmp_path).train_frames
     assert (
         sorted(int(p.name) for p in (tmp_path / "frames").iterdir())
         == summary.frames

@@ -6,8 +6,9 @@ OUT/frames/NNNNNN/   the maps of every frame the selection asked about (the bake
 OUT/bake.json        OUT/metrics.json   the bake's summary and figures against the truth
 OUT/selection.json   the chosen frames, clusters, distances, rejections
 OUT/dataset.json     the training and validation index (avh.dataset.index)
-OUT/unaligned/       with ``--align pose``: the selection's bake with the fits given, before the
-OUT/aligned_fits/    chosen frames' fits are aligned (avh.bake.aligned) and baked again into OUT
+OUT/unaligned/       with ``--align pose``: the selection's bake with the fits given (a dataset of
+                     its own: the paper's), before the chosen frames' fits are aligned
+OUT/aligned_fits/    (avh.bake.aligned) and baked again into OUT
 ```
 With fits refined on demand (:class:`avh.fit.stage.RefinedFits`) only the frames the selection asks
 about are refined; the selection clusters the provided poses then.
@@ -69,6 +70,7 @@ def _run_aligned(config: DatasetStageConfig, fits: FitSource | None) -> DatasetR
     with aligned_stage(config.bake) as (first, last), session(config.bake.executor):
         with open_bake(first, fits) as baker:
             selection, initial = _select(baker, dataclasses.replace(config, bake=first))
+            _write_index(baker, config, selection)  # the paper's dataset, for the ablation
             good = selection.train + selection.val
             write_aligned_fits(baker, initial.frames, good, config.bake.alignment, Path(last.fits))
         with open_bake(last) as baker:
