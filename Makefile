@@ -6,7 +6,7 @@ OUT ?= out/demo
 .PHONY: setup demo test lint clean
 setup: $(VENV)/.installed viewer/node_modules/.package-lock.json
 
-$(VENV)/.installed: pyproject.toml scripts/setup.sh
+$(VENV)/.installed: pyproject.toml scripts/setup.sh scripts/constraints.txt
 	VENV=$(VENV) ./scripts/setup.sh
 
 # the browser viewer's node modules, again when the lock file changes

@@ -4,7 +4,9 @@
 # the system library that Open3D loads (libusb-1.0), and the browser viewer's node modules (viewer/package-lock.json) when npm is there.
 # TORCH_SPEC picks the torch build: the default is the CPU build that lies on this kind of machine; on a
 # GPU machine use e.g. TORCH_SPEC="torch" for the regular CUDA build. `setup.sh --viewer` does only the
-# viewer's part; `setup.sh --chromium` installs Chromium, which only the viewer's tests need.
+# viewer's part; `setup.sh --chromium` installs Chromium, which only the viewer's tests need. The
+# packages are pinned to scripts/constraints.txt (the versions the figures were measured with);
+# AVH_UNPINNED=1 lets pip resolve the newest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -45,6 +47,7 @@ fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip show torch >/dev/null 2>&1 || "$VENV/bin/python" -m pip install -q "$TORCH_SPEC"
-"$VENV/bin/python" -m pip install -q -e ".[dev,bench,cluster]"
+PIN=(-c scripts/constraints.txt); [ -z "${AVH_UNPINNED:-}" ] || PIN=()
+"$VENV/bin/python" -m pip install -q "${PIN[@]}" -e ".[dev,bench,cluster]"
 setup_viewer
 touch "$VENV/.installed"

@@ -41,7 +41,7 @@ def setup(anny_body):
         "displacement": np.zeros((3, RES, RES), np.float32),
     }
     truth = FrameFit(pose, np.zeros(3, np.float32), np.zeros(3, np.float32))
-    rows = sample(texels, 6000)
+    rows = sample(texels, AlignConfig.texels)
     seen = ScanColours(scan).at(texels.matrix[rows] @ posed_root(body, shape, truth.pose)).colour
     ref = reference([seen], [np.ones(len(rows))])
     return body, shape, truth, scan, texels, rows, maps, ref
@@ -53,7 +53,7 @@ def test_a_twist_of_the_limbs_is_brought_back(setup):
     for joint, axis in (("left_elbow", 0), ("right_knee", 2), ("spine2", 2)):  # about each limb's own axis
         twisted[_joint(body, joint), axis] += np.radians(3.0)
     start = dataclasses.replace(truth, pose=twisted)
-    fit, _, stats = align_frame(body, shape, start, scan, texels, rows, maps, ref, AlignConfig(iterations=10))
+    fit, _, stats = align_frame(body, shape, start, scan, texels, rows, maps, ref, AlignConfig())
 
     def error_mm(f: FrameFit) -> float:  # twists trade between joints: the surface is the judge
         return float(np.linalg.norm(posed_root(body, shape, f.pose) - scan.vertices, axis=1).mean() * 1000)
@@ -67,7 +67,7 @@ def test_a_slide_of_the_root_along_the_surface_is_brought_back(setup):
     # the body slid 4 mm sideways (scan fixed): the geometry barely changes, the colours do
     start = dataclasses.replace(truth, translation=np.array([0.004, 0.0, 0.0], np.float32))
     scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
-    config = AlignConfig(iterations=10)
+    config = AlignConfig()
     fit, _, _ = align_frame(body, shape, start, scan_seen, texels, rows, maps, ref, config)
     assert np.linalg.norm(fit.translation) < 0.001
 

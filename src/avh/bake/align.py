@@ -41,9 +41,9 @@ class AlignConfig:
     rounds: int = 2
     """Times the reference texture is estimated from the frames (as aligned so far) and every frame is
     aligned to it."""
-    iterations: int = 10
+    iterations: int = 6
     """Gauss–Newton iterations per frame and round."""
-    texels: int = 6000
+    texels: int = 3000
     """Texels of the body's layout looked at (the same in every frame); those a frame sees with
     κ ≥ min_confidence take part."""
     colour_scale: float = 0.08
