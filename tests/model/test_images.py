@@ -44,8 +44,11 @@ def test_the_truth_against_itself_is_exact_and_a_shifted_render_is_not():
     view = render_views(truth, rig)
     exact = scores(view, view)
     assert exact.psnr_db == math.inf and exact.ssim == pytest.approx(1.0, abs=1e-12) and exact.iou == 1.0
+    assert exact.psnr_inside_db == math.inf
     shifted = scores(render_views(moved(truth, [0.01, 0.0, 0.0]), rig), view)
     assert 10 < shifted.psnr_db < 40 and shifted.ssim < 0.99 and 0.9 < shifted.iou < 0.999
+    # inside the intersection the outline's body-against-background pixels do not count
+    assert shifted.psnr_db < shifted.psnr_inside_db < math.inf
     farther = scores(render_views(moved(truth, [0.03, 0.0, 0.0]), rig), view)
     assert farther.psnr_db < shifted.psnr_db and farther.ssim < shifted.ssim and farther.iou < shifted.iou
 
@@ -55,6 +58,7 @@ def test_a_shifted_texture_scores_lower_with_the_same_silhouettes():
     little, more = (scores(render_views(textured(checked_sphere(roll)), rig), truth) for roll in (2, 8))
     assert little.iou == more.iou == 1.0
     assert math.inf > little.psnr_db > more.psnr_db and 1 > little.ssim > more.ssim
+    assert little.psnr_inside_db == pytest.approx(little.psnr_db)  # one silhouette: the same pixels
 
 
 def test_ssim_inside_a_box_is_the_whole_images():

@@ -376,13 +376,15 @@ def images_markdown(images: ImageEvaluation) -> str:
     lines = [
         f"image space against the {'true surface' if images.truth == 'true surface' else 'scans'}: "
         f"{images.cameras} cameras, {images.width}×{images.height}, {images.seconds_per_pose:.1f} s per "
-        "pose; PSNR (dB) / SSIM inside the union of the silhouettes / silhouette IoU",
+        "pose; PSNR (dB) / SSIM inside the union of the silhouettes / silhouette IoU / PSNR (dB) inside "
+        "their intersection",
         "",
         "| poses | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),
     ]
     for key, s in images.sets.items():
-        cells = (f"{m.psnr_db:.2f} / {m.ssim:.4f} / {m.iou:.4f}" for m in s.scores.values())
+        scores = s.scores.values()
+        cells = [f"{m.psnr_db:.2f} / {m.ssim:.4f} / {m.iou:.4f} / {m.psnr_inside_db:.2f}" for m in scores]
         lines.append(f"| {key} ({s.poses}) | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -15,8 +15,10 @@ Per predictor, pooled over the cameras and the poses:
 
 - PSNR (dB) of RGB in [0, 1] over the pixels inside the union of the two silhouettes (a pixel that only
   one of them covers compares the body with the background);
+- PSNR (dB) over the pixels inside the intersection of the silhouettes: the colour where both show the
+  body, without the silhouettes' disagreement (which dominates the first near the outline);
 - SSIM (Wang et al. 2004: Gaussian window, σ 1.5; scikit-image's ``structural_similarity``), its
-  per-pixel map averaged over the three channels and over the same pixels;
+  per-pixel map averaged over the three channels and over the union's pixels;
 - silhouette IoU: Σ intersection / Σ union.
 """
 
@@ -43,7 +45,7 @@ ELEVATION = 5.0
 """Degrees the ring of cameras looks down at the body's centre from."""
 ASPECT = 0.75
 """Width / height of the images (portrait: a standing body)."""
-SUMS = ("squared", "ssim", "intersection", "union")
+SUMS = ("squared", "squared_inside", "ssim", "intersection", "union")
 SSIM_REACH = 12
 """Pixels beyond which no pixel changes the SSIM map (its Gaussian window reaches 3.5 σ = 5.25, and
 scikit-image's edge handling is on the image's border, so a crop twice that far from its pixels is safe)."""
@@ -57,6 +59,8 @@ class ImageScores:
     psnr_db: float
     ssim: float
     iou: float
+    psnr_inside_db: float = math.nan
+    """PSNR inside the silhouettes' intersection (NaN in records made before it was measured)."""
 
 
 @dataclass
@@ -135,6 +139,7 @@ def tally(view: tuple[np.ndarray, np.ndarray], truth: tuple[np.ndarray, np.ndarr
     union, both = mask | true_mask, mask & true_mask
     return {
         "squared": float(np.square(image - true_image)[union].sum()),
+        "squared_inside": float(np.square(image - true_image)[both].sum()),
         "ssim": sum(ssim_sum(*views) for views in zip(image, true_image, union, strict=True)),
         "intersection": float(both.sum()),
         "union": float(union.sum()),
@@ -148,11 +153,17 @@ def pooled(sums: Iterable[Mapping[str, float]]) -> ImageScores:
         for key in SUMS:
             total[key] += one[key]
     mse = total["squared"] / max(3 * total["union"], 1.0)
+    inside = total["squared_inside"] / max(3 * total["intersection"], 1.0)
     return ImageScores(
-        psnr_db=10 * math.log10(1 / mse) if mse > 0 else math.inf,
+        psnr_db=_psnr(mse),
         ssim=total["ssim"] / max(total["union"], 1.0),
         iou=total["intersection"] / max(total["union"], 1.0),
+        psnr_inside_db=_psnr(inside),
     )
+
+
+def _psnr(mse: float) -> float:
+    return 10 * math.log10(1 / mse) if mse > 0 else math.inf
 
 
 def to_uint8(image: np.ndarray) -> np.ndarray:

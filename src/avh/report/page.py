@@ -111,26 +111,26 @@ IMAGE_SETS = {
 
 
 def images_table(sets: dict[str, ImageSet]) -> str:
-    """Sets of poses × predictors: image-space PSNR, SSIM and silhouette IoU, the best of each set in
-    bold."""
+    """Sets of poses × predictors: image-space PSNR, SSIM, silhouette IoU and PSNR inside the
+    silhouettes' intersection, the best of each set in bold."""
     rows: list[list[Any]] = []
     for key, label in IMAGE_SETS.items():
         if key not in sets:
             continue
         scores = sets[key].scores
-        best = {
-            column: max(getattr(s, column) for s in scores.values()) for column in ("psnr_db", "ssim", "iou")
-        }
+        columns = ("psnr_db", "ssim", "iou", "psnr_inside_db")
+        best = {column: max(getattr(s, column) for s in scores.values()) for column in columns}
         for name, s in scores.items():
             cells: list[Any] = [f"{label} ({sets[key].poses})", name.replace("_", " ")]
             for column, text in (
                 ("psnr_db", f"{s.psnr_db:.2f}"),
                 ("ssim", f"{s.ssim:.4f}"),
                 ("iou", f"{s.iou:.4f}"),
+                ("psnr_inside_db", f"{s.psnr_inside_db:.2f}"),
             ):
                 cells.append(Html(f"<b>{text}</b>") if getattr(s, column) == best[column] else text)
             rows.append(cells)
-    return table(["poses", "predictor", "PSNR (dB)", "SSIM", "silhouette IoU"], rows)
+    return table(["poses", "predictor", "PSNR (dB)", "SSIM", "silhouette IoU", "PSNR inside (dB)"], rows)
 
 
 def images_part(run: Path, record: dict[str, Any]) -> list[str]:
