@@ -9,8 +9,10 @@ import pytest
 
 from avh.bake.align import AlignConfig, ScanColours, align_frame, aligned_fit, reference, sample
 from avh.body.fit import FrameFit, posed_root
+from avh.errors import AvhError
 from avh.geometry.engine import tangent_frames
 from avh.geometry.mesh import Mesh, normalize
+from avh.geometry.texture import atlas_lookup
 from avh.geometry.uv import texel_map
 
 RES = 128
@@ -98,3 +100,30 @@ def test_the_colour_gradient_through_the_atlas_matches_differences_along_the_sca
     assert np.median(np.abs(ours - along)) < 0.05 * scale
     normal_part = np.einsum("kcj,kj->kc", dcdx, normalize(look.normal))
     assert np.abs(normal_part).max() < 1e-5 * scale  # nothing along the normal
+
+
+def _vertex_coloured(scan: Mesh) -> Mesh:
+    """The scan coloured per vertex: its texture at one corner of each vertex."""
+    colours = np.zeros((len(scan.vertices), 3), np.uint8)
+    corner_uv = scan.uv[scan.uv_faces].reshape(-1, 2)
+    colours[scan.faces.ravel()] = atlas_lookup(scan.texture, scan.uv, scan.uv_faces, corner_uv)
+    return Mesh(scan.vertices, scan.faces, colors=colours)
+
+
+def test_the_gradient_of_vertex_colours_matches_differences_along_the_scan(setup):
+    body, shape, truth, scan, texels, rows, maps, ref = setup
+    colours = ScanColours(_vertex_coloured(scan))
+    look = colours.at(texels.matrix[rows[::10]] @ posed_root(body, shape, truth.pose))
+    step = 1e-4  # within a triangle mostly: vertex colours are linear there, kinked across edges
+    t1, _ = tangent_frames(normalize(look.normal).astype(np.float64))
+    plus, minus = colours.at(look.point + step * t1), colours.at(look.point - step * t1)
+    along = (plus.colour - minus.colour) / (2 * step)
+    ours = np.einsum("kcj,kj->kc", colours.gradient(look, step), t1)
+    scale = np.abs(along).mean()
+    assert scale > 1.0 and np.median(np.abs(ours - along)) < 0.02 * scale
+
+
+def test_a_scan_without_colour_cannot_be_aligned(setup):
+    _, _, _, scan, *_ = setup
+    with pytest.raises(AvhError, match="neither a texture nor vertex colours"):
+        ScanColours(Mesh(scan.vertices, scan.faces))

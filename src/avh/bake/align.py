@@ -11,8 +11,9 @@ move p_k. Gauss–Newton with the body linearised at the fit (:func:`avh.fit.ref
 
 where c is the scan's colour at the closest scan point q_k, c̄ the reference (the κ-weighted mean of
 the frames' colours at the sample), ρ a Cauchy kernel. The colour's gradient along the scan comes from
-the scan's texture atlas: central differences ``step`` apart along the surface, taken in the atlas
-through the UV map of the scan triangle (no further closest-point queries). The reference is estimated
+the scan's texture atlas (central differences ``step`` apart along the surface, taken in the atlas
+through the UV map of the scan triangle: no further closest-point queries) or, for a scan coloured per
+vertex, from its linear colours on the triangle. The reference is estimated
 again from the aligned frames (:func:`reference`) ``rounds`` times.
 """
 
@@ -27,6 +28,7 @@ import torch
 from avh import checks
 from avh.body import BodyModel
 from avh.body.fit import FrameFit, posed_root
+from avh.errors import AvhError
 from avh.fit.refine import linearize
 from avh.geometry.engine import RayEngine, tangent_frames
 from avh.geometry.mesh import Mesh, interpolate, normalize
@@ -87,22 +89,29 @@ class Lookup:
     point: np.ndarray
     normal: np.ndarray
     face: np.ndarray
-    uv: np.ndarray
+    uv: np.ndarray | None
+    """(N, 2) the atlas coordinates (None for a scan coloured per vertex)."""
 
 
 class ScanColours:
-    """Colours of a textured scan (root frame) at the closest scan point of any point, and their gradient
-    along the surface."""
+    """Colours of a scan (root frame) at the closest scan point of any point, from its texture atlas or
+    its vertex colours, and their gradient along the surface."""
 
     def __init__(self, scan: Mesh) -> None:
-        assert scan.uv is not None and scan.uv_faces is not None and scan.texture is not None
+        if not (scan.has_texture or scan.has_colors):
+            raise AvhError("the scan has neither a texture nor vertex colours: the alignment needs colour")
         self.vertices = np.asarray(scan.vertices, np.float64)
         self.faces = np.asarray(scan.faces, np.int64)
-        self.uv = np.asarray(scan.uv, np.float32)
-        self.uv_faces = np.asarray(scan.uv_faces, np.int64)
-        self.texture = np.asarray(scan.texture)
-        self.covered = atlas_coverage(self.uv, self.uv_faces, *self.texture.shape[:2])
         self.engine = RayEngine(self.vertices.astype(np.float32), self.faces)
+        self.colors: np.ndarray | None = None
+        if scan.uv is not None and scan.uv_faces is not None and scan.texture is not None:
+            self.uv = np.asarray(scan.uv, np.float32)
+            self.uv_faces = np.asarray(scan.uv_faces, np.int64)
+            self.texture = np.asarray(scan.texture)
+            self.covered = atlas_coverage(self.uv, self.uv_faces, *self.texture.shape[:2])
+        else:
+            assert scan.colors is not None
+            self.colors = np.asarray(scan.colors, np.float64) / 255.0
 
     def _colour(self, uv: np.ndarray) -> np.ndarray:
         return covered_sample(self.texture, self.covered, uv) / 255.0
@@ -111,24 +120,36 @@ class ScanColours:
         """The scan at the closest scan points of ``points`` (N, 3)."""
         hits = self.engine.closest(points)
         assert hits.point is not None
+        face = np.maximum(hits.face, 0)
+        if self.colors is not None:
+            colour = interpolate(self.colors, self.faces, hits.face, hits.bary.astype(np.float64))
+            return Lookup(colour, hits.point, hits.normal, face, None)
         uv = interpolate(self.uv, self.uv_faces, hits.face, hits.bary)
-        return Lookup(self._colour(uv), hits.point, hits.normal, np.maximum(hits.face, 0), uv)
+        return Lookup(self._colour(uv), hits.point, hits.normal, face, uv)
 
-    def gradient(self, look: Lookup, step: float) -> np.ndarray:
-        """(N, 3, 3) ∂c/∂x at a lookup's points: zero along the normal, central differences ``step``
-        apart along two tangents, taken in the atlas through each triangle's UV map."""
-        corners = self.vertices[self.faces[look.face]]
+    def _barycentric_map(self, face: np.ndarray) -> np.ndarray:
+        """(N, 2, 3) ∂(β₁, β₂)/∂x within each triangle's plane, (EᵀE)⁻¹Eᵀ (0 for a degenerate one)."""
+        corners = self.vertices[self.faces[face]]
         edges = np.stack([corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=2)  # (N,3,2)
-        corner_uv = self.uv[self.uv_faces[look.face]].astype(np.float64)
-        uv_edges = np.stack([corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]], axis=2)
         gram = np.einsum("nki,nkj->nij", edges, edges)
         det = gram[:, 0, 0] * gram[:, 1, 1] - gram[:, 0, 1] ** 2
         ok = det > 1e-24
         adjugate = [gram[:, 1, 1], -gram[:, 0, 1], -gram[:, 1, 0], gram[:, 0, 0]]
-        inverse = np.stack(adjugate, 1).reshape(-1, 2, 2)
-        inverse /= np.where(ok, det, 1.0)[:, None, None]
-        # (N, 2, 3) d(uv)/dx within the triangle's plane: G (EᵀE)⁻¹ Eᵀ
-        uv_map = uv_edges @ inverse @ edges.transpose(0, 2, 1) * ok[:, None, None]
+        inverse = np.stack(adjugate, 1).reshape(-1, 2, 2) / np.where(ok, det, 1.0)[:, None, None]
+        return inverse @ edges.transpose(0, 2, 1) * ok[:, None, None]
+
+    def gradient(self, look: Lookup, step: float) -> np.ndarray:
+        """(N, 3, 3) ∂c/∂x at a lookup's points, zero along the normal. Vertex colours: exact (they are
+        linear on a triangle); an atlas: central differences ``step`` apart along two tangents, taken in
+        the atlas through each triangle's UV map."""
+        barycentric = self._barycentric_map(look.face)
+        if self.colors is not None:
+            c = self.colors[self.faces[look.face]]  # (N, corner, channel)
+            return np.stack([c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]], axis=2) @ barycentric
+        assert look.uv is not None
+        corner_uv = self.uv[self.uv_faces[look.face]].astype(np.float64)
+        uv_edges = np.stack([corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]], axis=2)
+        uv_map = uv_edges @ barycentric  # (N, 2, 3) d(uv)/dx
         t1, t2 = tangent_frames(normalize(look.normal).astype(np.float64))
         dcdx = np.zeros((len(look.face), 3, 3))
         for t in (t1, t2):

@@ -41,6 +41,7 @@ from avh.bake.stage import run as bake
 from avh.body.fit import FrameFit
 from avh.capture.fits import FitSource, FolderFits
 from avh.capture.layout import frame_name, write_fit
+from avh.errors import AvhError
 from avh.geometry.meshio import load_scan
 from avh.resume import open_stage
 from avh.storage import write_json
@@ -99,9 +100,12 @@ def align_frames(
         for f in frames:
             scan = load_scan(baker.capture.scans[f])  # once per frame and round
             scan = dataclasses.replace(scan, vertices=fits[f].to_root(scan.vertices))
-            fits[f], colours[f], stats[frame_name(f)] = align_frame(
-                body, shape, fits[f], scan, texels, rows, maps[f], ref, config
-            )
+            try:
+                fits[f], colours[f], stats[frame_name(f)] = align_frame(
+                    body, shape, fits[f], scan, texels, rows, maps[f], ref, config
+                )
+            except AvhError as exc:
+                raise AvhError(f"{baker.capture.scans[f]}: {exc}") from exc
         changes = [s["pose_change_deg"] for s in stats.values()]
         log.info(
             "alignment round %d: mean joint change %.2f°", k + 1, float(np.mean(changes)) if changes else 0
