@@ -9,6 +9,7 @@ import pytest
 
 from avh.bake.frame import BakeConfig
 from avh.bake.stage import BakeStageConfig, run
+from avh.capture.layout import read_capture
 from avh.dataset import build
 from avh.dataset.select import SelectConfig
 from avh.errors import AvhError
@@ -259,3 +260,17 @@ def test_align_pose_bakes_again_with_the_aligned_fits(tiny_capture, tmp_path):
         AvhError, match="other settings|settings"
     ):  # the folder keeps the aligned bake's settings
         run(dataclasses.replace(config, align="none"))
+
+
+def test_the_alignments_scan_store_reads_each_scan_once_within_its_budget(tiny_capture, monkeypatch):
+    from avh.bake import aligned
+
+    capture = read_capture(tiny_capture[0])
+    reads = []
+    load = aligned.load_scan
+    monkeypatch.setattr(aligned, "load_scan", lambda path: reads.append(path) or load(path))
+    kept = aligned.ScanStore(capture.scans, 1e12)
+    assert kept.get(0) is kept.get(0) and len(reads) == 1 and kept.used > 0
+    read_again = aligned.ScanStore(capture.scans, 0)
+    read_again.get(0), read_again.get(0)
+    assert len(reads) == 3 and not read_again.kept

@@ -62,10 +62,13 @@ class AlignConfig:
     """Distance (metres) along the scan surface of the central differences of the colour."""
     min_confidence: float = 0.5
     """Texels of at least this κ take part."""
+    scan_memory_mb: float = 2000.0
+    """Scans kept in memory from one round to the next, up to this many MB in all (the others are read
+    again in each round)."""
 
     def __post_init__(self) -> None:
         checks.finite(self)
-        checks.at_least(self, 0, "rounds", "geometry_weight", "pose_weight")
+        checks.at_least(self, 0, "rounds", "geometry_weight", "pose_weight", "scan_memory_mb")
         checks.at_least(self, 1, "iterations", "texels")
         checks.positive(self, "colour_scale", "geometry_scale", "pose_sigma_deg", "step")
         checks.within(self, 0, 1, "min_confidence")

@@ -19,7 +19,7 @@ import contextlib
 import dataclasses
 import logging
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -42,6 +42,7 @@ from avh.body.fit import FrameFit
 from avh.capture.fits import FitSource, FolderFits
 from avh.capture.layout import frame_name, write_fit
 from avh.errors import AvhError
+from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import load_scan
 from avh.resume import open_stage
 from avh.storage import write_json
@@ -84,6 +85,25 @@ def write_aligned_fits(
     shutil.copyfile(baker.fits.path(), folder / "shape.json")
 
 
+class ScanStore:
+    """The frames' scans (world frame), each read once and kept while all that is kept fits in
+    ``budget`` bytes; the others are read again each time they are asked for."""
+
+    def __init__(self, paths: Mapping[int, Path], budget: float) -> None:
+        self.paths, self.budget, self.used = paths, budget, 0
+        self.kept: dict[int, Mesh] = {}
+
+    def get(self, frame: int) -> Mesh:
+        if frame in self.kept:
+            return self.kept[frame]
+        scan = load_scan(self.paths[frame])
+        parts = (scan.vertices, scan.faces, scan.uv, scan.uv_faces, scan.texture, scan.colors)
+        size = sum(a.nbytes for a in parts if a is not None)
+        if self.used + size <= self.budget:
+            self.kept[frame], self.used = scan, self.used + size
+        return scan
+
+
 def align_frames(
     baker: FrameBaker, frames: list[int], config: AlignConfig, folder: Path
 ) -> dict[int, FrameFit]:
@@ -95,10 +115,11 @@ def align_frames(
     weights = [m["confidence"][0].ravel()[texels.texels[rows]] for m in maps.values()]
     colours = {f: baked_colours(texels, rows, maps[f]) for f in frames}
     stats: dict[str, dict[str, float]] = {}
+    scans = ScanStore(baker.capture.scans, config.scan_memory_mb * 1e6)
     for k in range(config.rounds):
         ref = reference([colours[f] for f in frames], weights)
         for f in frames:
-            scan = load_scan(baker.capture.scans[f])  # once per frame and round
+            scan = scans.get(f)
             scan = dataclasses.replace(scan, vertices=fits[f].to_root(scan.vertices))
             try:
                 fits[f], colours[f], stats[frame_name(f)] = align_frame(
