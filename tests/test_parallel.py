@@ -1,8 +1,15 @@
+import functools
 import os
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 
+import cv2
 import pytest
+import torch
+from threadpoolctl import threadpool_info
 
-from avh.errors import OptionError
+from avh import parallel
+from avh.errors import AvhError, OptionError
 from avh.parallel import ExecutorConfig, map_frames
 
 _state: dict = {}
@@ -34,7 +41,63 @@ def test_workers_run_in_other_processes_and_cover_every_frame():
 
 def test_an_exception_propagates():
     with pytest.raises(ValueError, match="broken frame 13"):
-        list(map_frames(_work, [12, 13], 2, initializer=_init, initargs=(0,)))
+        list(map_frames(_work, [12, 13], ExecutorConfig(workers=2, retries=0), _init, (0,)))
+
+
+def _threads(frame):
+    blas = {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"}
+    return parallel.cpu_threads(), torch.get_num_threads(), blas, cv2.getNumThreads()
+
+
+@pytest.fixture(params=["local", "dask"])
+def workers(request) -> ExecutorConfig:
+    """Two workers: local processes, or a Dask LocalCluster's."""
+    if request.param == "local":
+        return ExecutorConfig(workers=2)
+    return ExecutorConfig(scheduler=request.getfixturevalue("dask_cluster"))
+
+
+def test_inline_frames_compute_on_every_core():
+    threads = dict(map_frames(_threads, [1], 1))[1]
+    assert threads == (0, torch.get_num_threads(), threads[2], cv2.getNumThreads())  # 0: all cores
+
+
+def test_a_worker_computes_on_one_thread(workers):
+    for frame, threads in map_frames(_threads, [1, 2, 3], workers):
+        assert threads == (1, 1, {1}, 1), frame
+
+
+def _attempt(log: Path, frame, error: type[Exception] = ValueError):
+    """Note an attempt at ``frame`` in ``log``; frame 13 raises ``error``, frame 7 kills its worker at
+    its first attempt."""
+    attempts = log.read_text().split() if log.exists() else []
+    with log.open("a") as out:
+        out.write(f"{frame}\n")
+    if frame == 13:
+        raise error(f"broken frame {frame}")
+    if frame == 7 and str(frame) not in attempts:
+        os._exit(1)
+    return frame
+
+
+def test_frames_of_a_dead_local_worker_run_again_in_a_fresh_pool(tmp_path):
+    log = tmp_path / "attempts"
+    out = dict(map_frames(functools.partial(_attempt, log), range(6, 10), ExecutorConfig(workers=2)))
+    assert out == {f: f for f in range(6, 10)}
+    assert log.read_text().split().count("7") == 2  # died once, then finished
+
+
+def test_a_dead_local_worker_without_retries_fails_the_stage(tmp_path):
+    with pytest.raises(BrokenProcessPool):
+        list(map_frames(functools.partial(_attempt, tmp_path / "log"), [6, 7], ExecutorConfig(2, retries=0)))
+
+
+def test_a_frame_that_raises_runs_again_but_bad_input_does_not(tmp_path, workers):
+    for error, attempts in ((ValueError, 1 + workers.retries), (AvhError, 1)):
+        log = tmp_path / error.__name__
+        with pytest.raises(error, match="broken frame 13"):
+            list(map_frames(functools.partial(_attempt, log, error=error), [12, 13], workers))
+        assert log.read_text().split().count("13") == attempts, error
 
 
 @pytest.mark.parametrize(

@@ -23,6 +23,10 @@ class OptionError(AvhError):
         self.field = field
         self.problem = problem
 
+    def __reduce__(self) -> tuple[type[OptionError], tuple[str, str]]:
+        """Pickled by its fields, so that it crosses from a worker process as itself."""
+        return OptionError, (self.field, self.problem)
+
 
 def finite_array(value: object, what: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
     """``value`` as a float32 array, or an :class:`AvhError` saying that ``what`` (e.g. "FILE: 'pose'")

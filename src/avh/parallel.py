@@ -11,9 +11,14 @@ texel map), and keeps it in module state; ``fn`` then only receives the frame. O
 carries the initializer and its (small) arguments, and a worker process runs the initializer before its
 first frame of a stage and again only when a frame of a stage with other arguments comes (a cache keyed
 by their digest), so a worker that serves several stages in turn stays right; a worker must run one
-frame at a time (``dask worker --nthreads 1``). A frame whose worker dies (or
-whose function raises) is run again on another worker, up to ``retries`` times; the stages write their
-files atomically, so a killed frame leaves no partial file under a final name.
+frame at a time (``dask worker --nthreads 1``). Every worker, local or Dask, computes on one thread
+(:func:`single_threaded`): the frames are the parallelism; inline, a frame uses every core.
+
+A frame whose worker dies, or whose function raises anything but an :class:`AvhError`, is run again, up
+to ``retries`` times: on Dask on another worker, locally in a fresh pool of processes (a dead worker
+breaks the pool) with every frame that did not finish. An :class:`AvhError` is bad input, which would
+fail the same way again: it propagates at once. The stages write their files atomically, so a killed
+frame leaves no partial file under a final name.
 """
 
 from __future__ import annotations
@@ -32,10 +37,14 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+import cv2
 import torch
+from threadpoolctl import threadpool_limits
 
 from avh import checks
 from avh.errors import AvhError, OptionError
+
+log = logging.getLogger("avh.parallel")
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -59,7 +68,8 @@ class ExecutorConfig:
     cluster: str | None = None
     """'local:N': start a Dask LocalCluster of N single-threaded worker processes for the stage."""
     retries: int = 2
-    """Dask: times a frame is run again after its worker died or it raised."""
+    """Times a frame is run again after its worker died or it raised (not for bad input), with local
+    workers or Dask (there, worker deaths: the scheduler's allowed-failures; set for --cluster)."""
 
     def __post_init__(self) -> None:
         checks.at_least(self, 1, "workers")
@@ -104,8 +114,8 @@ def map_frames(
     ``executor``: where (an int: that many local processes). ``fn`` and ``initializer`` must be
     importable module-level functions unless the frames run inline; inline (one local worker, or one
     frame) ``inline(frame)`` runs instead of ``fn`` when given: the caller's own, already initialised
-    state. An exception in ``fn`` propagates (on Dask after its retries); stages that must go on past a
-    broken frame catch it inside ``fn``.
+    state. An exception in ``fn`` propagates (after its retries in workers; an :class:`AvhError` at
+    once); stages that must go on past a broken frame catch it inside ``fn``.
     """
     config = executor if isinstance(executor, ExecutorConfig) else ExecutorConfig(workers=executor)
     frames = list(frames)
@@ -117,16 +127,76 @@ def map_frames(
         for frame in frames:
             yield frame, (inline or fn)(frame)
     else:
-        context = multiprocessing.get_context("spawn")
+        yield from _map_local(config, fn, frames, initializer, initargs)
+
+
+def _map_local(
+    config: ExecutorConfig,
+    fn: Callable[[T], R],
+    frames: list[T],
+    initializer: Callable[..., Any] | None,
+    initargs: tuple,
+) -> Iterator[tuple[T, R]]:
+    """Run ``frames`` in local worker processes; the frames that did not finish (their worker died, which
+    breaks the pool, or ``fn`` raised anything but an :class:`AvhError`) run again in a fresh pool, up
+    to ``config.retries`` times."""
+    todo = list(range(len(frames)))
+    for attempt in range(config.retries + 1):
+        failed: dict[int, BaseException] = {}
         with ProcessPoolExecutor(
-            max_workers=min(config.workers, len(frames)),
-            mp_context=context,
-            initializer=initializer,
-            initargs=initargs,
+            max_workers=min(config.workers, len(todo)),
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_local,
+            initargs=(initializer, initargs),
         ) as pool:
-            futures = {pool.submit(fn, frame): frame for frame in frames}
+            futures = {pool.submit(fn, frames[i]): i for i in todo}
             for future in as_completed(futures):
-                yield futures[future], future.result()
+                i = futures[future]
+                try:
+                    result = future.result()
+                except AvhError:  # bad input: the same again would fail the same way
+                    pool.shutdown(cancel_futures=True)
+                    raise
+                except Exception as exc:  # a dead worker (BrokenProcessPool) or a failed frame
+                    failed[i] = exc
+                    continue
+                yield frames[i], result
+        if not failed:
+            return
+        todo = sorted(failed)
+        if attempt < config.retries:
+            log.warning("%d frame(s) did not finish (%s): running them again", len(todo), failed[todo[0]])
+    raise failed[todo[0]]
+
+
+def _init_local(initializer: Callable[..., Any] | None, initargs: tuple) -> None:
+    """A local worker's start: one thread, then the stage's initializer."""
+    single_threaded()
+    if initializer is not None:
+        initializer(*initargs)
+
+
+_threads = 0
+"""Threads that one computation of this process may use; 0: all cores (see :func:`single_threaded`)."""
+
+
+def cpu_threads() -> int:
+    """The threads a computation of this process may use: 1 in a worker of :func:`map_frames` (local or
+    Dask), where the frames are the parallelism; 0 elsewhere (all cores: the inline path). The geometry
+    engine reads it for Open3D, which takes it per call."""
+    return _threads
+
+
+def single_threaded() -> None:
+    """Make this process a single-threaded frame worker: torch, BLAS and OpenMP (threadpoolctl), OpenCV,
+    and the geometry engine (:func:`cpu_threads`). A lone worker otherwise took ~1.45 cores of this
+    2-core machine (Open3D's ray casts on all cores, OpenBLAS on 2 threads), so 2 workers were not
+    twice 1."""
+    global _threads
+    _threads = 1
+    torch.set_num_threads(1)
+    threadpool_limits(1)
+    cv2.setNumThreads(1)
 
 
 _clients: dict[str, Any] = {}
@@ -194,26 +264,39 @@ def _map_dask(
         index = {future.key: i for i, future in enumerate(futures)}
         try:
             for future, result in distributed.as_completed(futures, with_results=True):
+                if isinstance(result, _Refused):
+                    raise result.error
                 yield frames[index[future.key]], result
         finally:
             client.cancel(futures)
+
+
+@dataclass
+class _Refused:
+    """What a Dask worker returns for a frame that raised an :class:`AvhError` (bad input), so that Dask
+    does not retry it: the command raises it."""
+
+    error: AvhError
 
 
 _prepared: dict[str, str] = {}
 _prepare_lock = threading.Lock()
 
 
-def _run_on_worker(fn: Callable[[T], R], key: str, setup: tuple, frame: T) -> R:
+def _run_on_worker(fn: Callable[[T], R], key: str, setup: tuple, frame: T) -> R | _Refused:
     """Run ``fn(frame)`` on a Dask worker, after the stage's initializer if this worker process has not
     run it with these arguments (the last stage it served) yet."""
-    with _prepare_lock:
-        if _prepared.get("key") != key:
-            torch.set_num_threads(1)
-            initializer, initargs = setup
-            if initializer is not None:
-                initializer(*initargs)
-            _prepared["key"] = key
-    return fn(frame)
+    try:
+        with _prepare_lock:
+            if _prepared.get("key") != key:
+                single_threaded()
+                initializer, initargs = setup
+                if initializer is not None:
+                    initializer(*initargs)
+                _prepared["key"] = key
+        return fn(frame)
+    except AvhError as exc:
+        return _Refused(exc)
 
 
 @contextlib.contextmanager

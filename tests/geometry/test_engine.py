@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from avh import parallel
 from avh.geometry.engine import RayEngine, fibonacci_hemisphere, hemisphere_visibility, tangent_frames
 from avh.geometry.primitives import uv_sphere
 
@@ -77,3 +78,24 @@ def test_hemisphere_visibility_open_and_covered():
     p = np.zeros((2, 3), np.float32)
     n = np.array([[0, 0, -1.0], [0, 0, 1.0]], np.float32)  # facing away from / towards the big quad
     assert hemisphere_visibility(engine, p, n).tolist() == [1.0, 0.0]
+
+
+def test_queries_on_one_thread_answer_as_on_every_core(monkeypatch):
+    """A frame worker's engine (one thread) gives the inline one's answers to the bit: the cluster's
+    bakes are the serial ones, byte for byte."""
+    mesh = uv_sphere(32, 64)
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(5000, 3)).astype(np.float32)
+    points = rng.normal(size=(5000, 3)).astype(np.float32)
+    rays = np.concatenate([points * 3, -points], axis=1)
+
+    def answers():
+        engine = RayEngine(mesh.vertices, mesh.faces)
+        cast, closest = engine.cast(np.zeros_like(d), d), engine.closest(points)
+        return [cast.t, cast.face, cast.bary, closest.point, closest.face, engine.occluded(rays, 0.1, 2.0)]
+
+    every_core = answers()
+    monkeypatch.setattr(parallel, "_threads", 1)
+    assert parallel.cpu_threads() == 1
+    for a, b in zip(every_core, answers(), strict=True):
+        assert np.array_equal(a, b)

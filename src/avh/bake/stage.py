@@ -218,7 +218,6 @@ _worker: dict[str, FrameBaker] = {}
 
 
 def _init_worker(capture_dir: Path, out: Path, config: BakeConfig, fits: FitSource, retry: bool) -> None:
-    torch.set_num_threads(1)
     _worker["baker"] = FrameBaker(capture_dir, out, config, fits, retry)
 
 

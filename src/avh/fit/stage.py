@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from avh.body import BodyModel, load_body
 from avh.body.axes import native_world
@@ -325,7 +324,6 @@ _worker: dict[str, Fitter] = {}
 
 
 def _init_worker(capture_dir: Path, out: Path, config: FitConfig, retry_failed: bool) -> None:
-    torch.set_num_threads(1)
     _worker["fitter"] = Fitter(capture_dir, out, config, retry_failed)
 
 

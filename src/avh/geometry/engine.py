@@ -3,7 +3,8 @@
 A thin layer over Open3D's ``o3d.t.geometry.RaycastingScene`` (Embree). Inputs are handed to Open3D
 without copies (``Tensor.from_numpy`` on contiguous float32 arrays). Results use numpy and a face index
 of -1 for a miss; barycentrics are per face corner, ``(1 - a - b, a, b)`` from Open3D's
-``primitive_uvs`` ``(a, b)``.
+``primitive_uvs`` ``(a, b)``. Every query runs on :func:`avh.parallel.cpu_threads` threads (all cores,
+but one in a frame worker).
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
+
+from avh.parallel import cpu_threads
 
 _INVALID = np.int64(o3d.t.geometry.RaycastingScene.INVALID_ID)
 
@@ -57,7 +60,7 @@ class RayEngine:
     """Ray casting and closest-point queries against one triangle mesh."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
-        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene = o3d.t.geometry.RaycastingScene(nthreads=cpu_threads())
         self._scene.add_triangles(
             _f32(vertices), o3d.core.Tensor.from_numpy(np.ascontiguousarray(faces, np.uint32))
         )
@@ -65,7 +68,7 @@ class RayEngine:
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """First hits of rays ``origins + t · directions`` (t in units of ``|directions|``), t ≥ 0."""
         rays = np.concatenate([np.asarray(origins, np.float32), np.asarray(directions, np.float32)], axis=1)
-        out = self._scene.cast_rays(_f32(rays))
+        out = self._scene.cast_rays(_f32(rays), nthreads=cpu_threads())
         face = _ids(out["primitive_ids"].numpy())
         return Hits(
             t=out["t_hit"].numpy(),
@@ -77,7 +80,7 @@ class RayEngine:
     def closest(self, points: np.ndarray) -> Hits:
         """Closest surface points of ``points``."""
         points = np.asarray(points, np.float32)
-        out = self._scene.compute_closest_points(_f32(points))
+        out = self._scene.compute_closest_points(_f32(points), nthreads=cpu_threads())
         closest = out["points"].numpy()
         return Hits(
             t=np.linalg.norm(closest - points, axis=1),
@@ -90,7 +93,8 @@ class RayEngine:
     def occluded(self, rays: np.ndarray, t_near: float = 0.0, t_far: float = np.inf) -> np.ndarray:
         """(...) bool: whether each ray (..., 6) = (origin, direction) meets the surface between
         ``t_near`` and ``t_far``."""
-        return self._scene.test_occlusions(_f32(rays), tnear=t_near, tfar=t_far).numpy()
+        hit = self._scene.test_occlusions(_f32(rays), tnear=t_near, tfar=t_far, nthreads=cpu_threads())
+        return hit.numpy()
 
 
 def fibonacci_hemisphere(n: int, cosine: bool = False) -> np.ndarray:
