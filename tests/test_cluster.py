@@ -136,7 +136,16 @@ def bake_or_die(marker: Path, frame: int):
     return bake_stage._bake_in_worker(frame)
 
 
-def test_a_worker_killed_mid_frame_loses_no_frame(small_capture, dask_cluster, tmp_path):
+@pytest.fixture(params=["dask", "local"])
+def two_workers(request) -> ExecutorConfig:
+    """Two workers that outlive a death: a Dask cluster's (the nanny starts a worker again) or local
+    processes (a fresh pool runs the frames that did not finish)."""
+    if request.param == "local":
+        return ExecutorConfig(workers=2)
+    return ExecutorConfig(scheduler=request.getfixturevalue("dask_cluster"))
+
+
+def test_a_worker_killed_mid_frame_loses_no_frame(small_capture, two_workers, tmp_path):
     capture = small_capture / "serial"
     marker = tmp_path / "died"
     config = BakeConfig(resolution=64)
@@ -146,9 +155,8 @@ def test_a_worker_killed_mid_frame_loses_no_frame(small_capture, dask_cluster, t
     fits = fit_source(capture, "provided")
     baker = FrameBaker(capture, out, config, fits)
     args = (capture, out, config, fits, False)
-    executor = ExecutorConfig(scheduler=dask_cluster)  # the nanny starts a worker again after a death
     die = functools.partial(bake_or_die, marker)
-    stats = dict(map_frames(die, [1, 2, 3], executor, bake_stage._init_worker, args))
+    stats = dict(map_frames(die, [1, 2, 3], two_workers, bake_stage._init_worker, args))
     assert marker.exists()  # a worker died
     assert int(marker.read_text()) != os.getpid()
     result = write_summary(baker, {f: stats[f] for f in [1, 2, 3]})
