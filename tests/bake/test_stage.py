@@ -274,3 +274,14 @@ def test_the_alignments_scan_store_reads_each_scan_once_within_its_budget(tiny_c
     read_again = aligned.ScanStore(capture.scans, 0)
     read_again.get(0), read_again.get(0)
     assert len(reads) == 3 and not read_again.kept
+
+
+def test_the_alignment_of_no_frame_aligns_nothing(tiny_capture, tmp_path):
+    from avh.bake.align import AlignConfig
+    from avh.bake.aligned import align_frames
+    from avh.bake.stage import open_bake
+
+    config = BakeStageConfig(tiny_capture[0], tmp_path / "bake", bake=BakeConfig(resolution=32))
+    with open_bake(config) as baker:  # every frame failed, say: no reference to make
+        assert align_frames(baker, [], AlignConfig(), tmp_path) == {}
+    assert json.loads((tmp_path / "align.json").read_text())["frames"] == {}

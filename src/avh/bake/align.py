@@ -13,8 +13,8 @@ where c is the scan's colour at the closest scan point q_k, c̄ the reference (t
 the frames' colours at the sample), ρ a Cauchy kernel. The colour's gradient along the scan comes from
 the scan's texture atlas (central differences ``step`` apart along the surface, taken in the atlas
 through the UV map of the scan triangle: no further closest-point queries) or, for a scan coloured per
-vertex, from its linear colours on the triangle. The reference is estimated
-again from the aligned frames (:func:`reference`) ``rounds`` times.
+vertex, from its linear colours on the triangle. The reference is estimated again from the aligned
+frames (:func:`reference`) ``rounds`` times.
 """
 
 from __future__ import annotations

@@ -116,7 +116,7 @@ def align_frames(
     colours = {f: baked_colours(texels, rows, maps[f]) for f in frames}
     stats: dict[str, dict[str, float]] = {}
     scans = ScanStore(baker.capture.scans, config.scan_memory_mb * 1e6)
-    for k in range(config.rounds):
+    for k in range(config.rounds if frames else 0):  # no good frame: nothing to align
         ref = reference([colours[f] for f in frames], weights)
         for f in frames:
             scan = scans.get(f)
