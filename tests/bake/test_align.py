@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from avh.bake.align import AlignConfig, ScanColours, align_frame, aligned_fit, reference, sample
+from avh.bake.align import AlignConfig, ScanColours, Seen, align_frame, aligned_fit, reference, sample
 from avh.body.fit import FrameFit, posed_root
 from avh.errors import AvhError
 from avh.geometry.engine import tangent_frames
@@ -38,24 +38,32 @@ def setup(anny_body):
     pose[_joint(body, "left_shoulder")] = [0.0, 0.0, 0.4]
     scan = Mesh(posed_root(body, shape, pose), body.faces, body.uv, body.uv_faces, texture=_pattern(512))
     texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, RES, body.valid_faces)
-    maps = {
+    truth = FrameFit(pose, np.zeros(3, np.float32), np.zeros(3, np.float32))
+    every = ScanColours(scan).at(texels.sample(posed_root(body, shape, truth.pose))).colour
+    maps = {  # the bake with the true fit: the scan's colours at every texel, no displacement
         "confidence": texels.valid[None].astype(np.float32),
         "displacement": np.zeros((3, RES, RES), np.float32),
+        "texture": texels.image(np.rint(every * 255).astype(np.uint8)).transpose(2, 0, 1),
     }
-    truth = FrameFit(pose, np.zeros(3, np.float32), np.zeros(3, np.float32))
     rows = sample(texels, AlignConfig.texels)
-    seen = ScanColours(scan).at(texels.matrix[rows] @ posed_root(body, shape, truth.pose)).colour
-    ref = reference([seen], [np.ones(len(rows))])
-    return body, shape, truth, scan, texels, rows, maps, ref
+    ref = reference([every[rows]], [np.ones(len(rows))])
+    return body, shape, truth, scan, texels, rows, Seen.of(texels, rows, maps), ref
+
+
+def test_the_sample_of_a_bake_is_its_maps_at_the_sampled_texels(setup):
+    *_, rows, seen, ref = setup
+    assert len(rows) == AlignConfig.texels and len(np.unique(rows)) == len(rows)
+    assert (seen.kappa == 1).all() and (seen.displacement == 0).all()
+    np.testing.assert_allclose(seen.colour, ref, atol=0.5 / 255 + 1e-6)  # the texture, rounded to 8 bits
 
 
 def test_a_twist_of_the_limbs_is_brought_back(setup):
-    body, shape, truth, scan, texels, rows, maps, ref = setup
+    body, shape, truth, scan, texels, rows, seen, ref = setup
     twisted = truth.pose.copy()
     for joint, axis in (("left_elbow", 0), ("right_knee", 2), ("spine2", 2)):  # about each limb's own axis
         twisted[_joint(body, joint), axis] += np.radians(3.0)
     start = dataclasses.replace(truth, pose=twisted)
-    fit, _, stats = align_frame(body, shape, start, scan, texels, rows, maps, ref, AlignConfig())
+    fit, _, stats = align_frame(body, shape, start, scan, texels, rows, seen, ref, AlignConfig())
 
     def error_mm(f: FrameFit) -> float:  # twists trade between joints: the surface is the judge
         return float(np.linalg.norm(posed_root(body, shape, f.pose) - scan.vertices, axis=1).mean() * 1000)
@@ -65,12 +73,12 @@ def test_a_twist_of_the_limbs_is_brought_back(setup):
 
 
 def test_a_slide_of_the_root_along_the_surface_is_brought_back(setup):
-    body, shape, truth, scan, texels, rows, maps, ref = setup
+    body, shape, truth, scan, texels, rows, seen, ref = setup
     # the body slid 4 mm sideways (scan fixed): the geometry barely changes, the colours do
     start = dataclasses.replace(truth, translation=np.array([0.004, 0.0, 0.0], np.float32))
     scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
     config = AlignConfig()
-    fit, _, _ = align_frame(body, shape, start, scan_seen, texels, rows, maps, ref, config)
+    fit, _, _ = align_frame(body, shape, start, scan_seen, texels, rows, seen, ref, config)
     assert np.linalg.norm(fit.translation) < 0.001
 
 
@@ -86,7 +94,7 @@ def test_the_aligned_fit_moves_the_root_frame_by_the_rigid_change():
 
 def test_the_colour_gradient_through_the_atlas_matches_differences_along_the_scan(setup):
     """The reference implementation: central differences of closest-point lookups along the surface."""
-    body, shape, truth, scan, texels, rows, maps, ref = setup
+    body, shape, truth, scan, texels, rows, seen, ref = setup
     colours = ScanColours(scan)
     look = colours.at(texels.matrix[rows[::10]] @ posed_root(body, shape, truth.pose))
     step = 5e-4
@@ -111,7 +119,7 @@ def _vertex_coloured(scan: Mesh) -> Mesh:
 
 
 def test_the_gradient_of_vertex_colours_matches_differences_along_the_scan(setup):
-    body, shape, truth, scan, texels, rows, maps, ref = setup
+    body, shape, truth, scan, texels, rows, seen, ref = setup
     colours = ScanColours(_vertex_coloured(scan))
     look = colours.at(texels.matrix[rows[::10]] @ posed_root(body, shape, truth.pose))
     step = 1e-4  # within a triangle mostly: vertex colours are linear there, kinked across edges

@@ -283,12 +283,27 @@ def aligned_fit(fit: FrameFit, delta: np.ndarray, n_pose: int) -> FrameFit:
     return FrameFit(pose, global_rotation, (fit.translation + move).astype(np.float32), fit.scale)
 
 
-def _seen(texels: TexelMap, rows: np.ndarray, maps: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """κ (S,) and displacement (S, 3) of a frame's bake at the sample ``rows``."""
-    flat = texels.texels[rows]
-    kappa = maps["confidence"][0].ravel()[flat].astype(np.float64)
-    displacement = maps["displacement"].transpose(1, 2, 0).reshape(-1, 3)[flat].astype(np.float64)
-    return kappa, displacement
+@dataclass
+class Seen:
+    """A frame's bake at the sample rows: all the alignment keeps of its maps."""
+
+    kappa: np.ndarray
+    """(S,) confidence κ."""
+    displacement: np.ndarray
+    """(S, 3) the bake's displacement d (root frame)."""
+    colour: np.ndarray
+    """(S, 3) the baked texture in [0, 1]: the frame's colours with the fit it was baked with, for the
+    first reference."""
+
+    @classmethod
+    def of(cls, texels: TexelMap, rows: np.ndarray, maps: dict[str, np.ndarray]) -> Seen:
+        """From a frame's maps (as :func:`~avh.bake.maps.read_maps` gives them)."""
+        flat = texels.texels[rows]
+        return cls(
+            maps["confidence"][0].ravel()[flat].astype(np.float64),
+            maps["displacement"].transpose(1, 2, 0).reshape(-1, 3)[flat].astype(np.float64),
+            maps["texture"].reshape(3, -1)[:, flat].T / 255.0,
+        )
 
 
 def align_frame(
@@ -298,15 +313,14 @@ def align_frame(
     scan_root: Mesh,
     texels: TexelMap,
     rows: np.ndarray,
-    maps: dict[str, np.ndarray],
+    seen: Seen,
     reference: np.ndarray,
     config: AlignConfig,
 ) -> tuple[FrameFit, np.ndarray, dict[str, float]]:
     """The fit of one frame aligned to the ``reference`` colours (S, 3) at the sample ``rows`` (NaN where
     unknown), and the frame's colours there with the aligned fit (for the next reference):
-    ``scan_root`` is the scan in the fit's root frame, ``maps`` the frame's bake with that fit
-    (``confidence``, ``displacement`` as :func:`~avh.bake.maps.read_maps` gives them)."""
-    kappa, displacement = _seen(texels, rows, maps)
+    ``scan_root`` is the scan in the fit's root frame, ``seen`` the frame's bake with that fit."""
+    kappa, displacement = seen.kappa, seen.displacement
     use = np.flatnonzero((kappa >= config.min_confidence) & np.isfinite(reference).all(axis=1))
     colours = ScanColours(scan_root)
     stats: dict[str, float] = {"texels": float(len(use))}
@@ -324,12 +338,6 @@ def align_frame(
     turn = roma.rotvec_to_rotmat(torch.as_tensor(delta[n_pose : n_pose + 3])).numpy()
     p = texels.matrix[rows] @ posed_root(body, shape, aligned.pose).astype(np.float64)
     return aligned, colours.at((p + displacement) @ turn.T + delta[n_pose + 3 :]).colour, stats
-
-
-def baked_colours(texels: TexelMap, rows: np.ndarray, maps: dict[str, np.ndarray]) -> np.ndarray:
-    """(S, 3) a frame's baked texture at the sample ``rows``, in [0, 1]: its colours with the fit it was
-    baked with, for the first reference."""
-    return maps["texture"].reshape(3, -1)[:, texels.texels[rows]].T / 255.0
 
 
 def reference(colours: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avh.bake.align import AlignConfig, align_frame, baked_colours, reference, sample
+from avh.bake.align import AlignConfig, Seen, align_frame, reference, sample
 from avh.bake.maps import read_maps
 from avh.bake.stage import (
     ALIGNED_FITS,
@@ -110,12 +110,14 @@ def align_frames(
     """The fits of ``frames`` (baked by ``baker``) aligned; their statistics in ``folder/align.json``."""
     body, shape, texels = baker.body, baker.shape.numpy(), baker.layout.texels
     rows = sample(texels, config.texels)
-    maps = {f: read_maps(baker.frame_dir(f), baker.config.resolution) for f in frames}
+    # only the sample of each frame's maps is kept
+    seen = {f: Seen.of(texels, rows, read_maps(baker.frame_dir(f), baker.config.resolution)) for f in frames}
     fits = {f: baker.fits.fit(f) for f in frames}
-    weights = [m["confidence"][0].ravel()[texels.texels[rows]] for m in maps.values()]
-    colours = {f: baked_colours(texels, rows, maps[f]) for f in frames}
+    weights = [seen[f].kappa for f in frames]
+    colours = {f: seen[f].colour for f in frames}
     stats: dict[str, dict[str, float]] = {}
-    scans = ScanStore(baker.capture.scans, config.scan_memory_mb * 1e6)
+    # a scan is kept only for a later round
+    scans = ScanStore(baker.capture.scans, config.scan_memory_mb * 1e6 if config.rounds > 1 else 0)
     for k in range(config.rounds if frames else 0):  # no good frame: nothing to align
         ref = reference([colours[f] for f in frames], weights)
         for f in frames:
@@ -123,7 +125,7 @@ def align_frames(
             scan = dataclasses.replace(scan, vertices=fits[f].to_root(scan.vertices))
             try:
                 fits[f], colours[f], stats[frame_name(f)] = align_frame(
-                    body, shape, fits[f], scan, texels, rows, maps[f], ref, config
+                    body, shape, fits[f], scan, texels, rows, seen[f], ref, config
                 )
             except AvhError as exc:
                 raise AvhError(f"{baker.capture.scans[f]}: {exc}") from exc
