@@ -79,6 +79,9 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     dataset = json.loads((tmp_path / "bake" / "dataset.json").read_text())
     assert len(dataset["train"]) == 4 and len(dataset["val"]) == 2
     assert {"coverage", "surface_error_mean_mm"} <= set(summary["bake_metrics"])
+    # the demo aligns: the bake before it is kept, and the report shows both
+    assert set(summary["bake_metrics_unaligned"]) == set(summary["bake_metrics"])
+    assert "before alignment" in Path(summary["report"]).read_text()
     baked = json.loads((tmp_path / "bake" / "bake.json").read_text())["frames"]
     assert summary["fit"]["frames"] == len(baked) < 40  # only the frames the bake needed were fitted
     fit = summary["fit"]["truth"]

@@ -23,7 +23,7 @@ from typing import Any
 
 from avh import checks
 from avh.bake.frame import BakeConfig
-from avh.bake.stage import UNALIGNED, BakeResult, BakeStageConfig
+from avh.bake.stage import BakeStageConfig, read_unaligned
 from avh.capture.layout import Capture, frame_name, read_capture
 from avh.clock import Laps
 from avh.config import PRESETS, stage_config
@@ -36,7 +36,7 @@ from avh.fit.stage import RefinedFits, frame_records, truth_means
 from avh.model.train import TrainResult
 from avh.model.truth import held_out_frames, true_poses
 from avh.parallel import ExecutorConfig
-from avh.storage import read_result, write_json
+from avh.storage import write_json
 
 ANIMATED = 3
 """Held-out poses the demo animates: frames away from training, in poses no training frame has."""
@@ -131,7 +131,7 @@ def run(config: DemoConfig) -> DemoResult:
         bake={"frames": len(bake.frames), "failed": bake.failed, "mean_confidence": bake.mean_confidence},
         fit={"frames": len(frame_records(out / "fits")), "truth": fit_truth},
         bake_metrics=bake.truth,
-        bake_metrics_unaligned=_unaligned_metrics(out / "bake"),
+        bake_metrics_unaligned=unaligned.truth if (unaligned := read_unaligned(out / "bake")) else None,
         train={"epochs": result.epochs, "best_val_loss": result.best_val_loss},
         evaluation=evaluation.metrics,
         evaluation_truth=evaluation.truth.get("metrics"),
@@ -192,12 +192,6 @@ def _capture_and_dataset(config: DemoConfig, clock: Laps) -> tuple[Capture, Data
     capture = read_capture(synth.out)
     selection_figures(capture, dataset.selection.train, select.features, out / "figures")
     return capture, dataset, select
-
-
-def _unaligned_metrics(bake: Path) -> dict[str, float] | None:
-    """The figures against the truth of the bake before the alignment, if there was one."""
-    record = bake / UNALIGNED / "bake.json"
-    return read_result(record, BakeResult).truth if record.is_file() else None
 
 
 def _train(config: DemoConfig) -> TrainResult:

@@ -48,7 +48,7 @@ from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import load_scan
 from avh.parallel import ExecutorConfig, map_frames
 from avh.resume import digest, files_digest, frame_done, open_stage, read_record
-from avh.storage import read_json, write_json
+from avh.storage import read_json, read_result, write_json
 
 log = logging.getLogger("avh.bake")
 
@@ -274,6 +274,13 @@ ALIGNED_FITS = "aligned_fits"
 """With ``--align pose``: the subfolder of the aligned fits (a fits folder)."""
 OWNED = ("frames", "bake.json", "metrics.json", "selection.json", "dataset.json", UNALIGNED, ALIGNED_FITS)
 """What a bake (and a dataset build) writes into its folder (``--force`` removes it)."""
+
+
+def read_unaligned(out: str | Path) -> BakeResult | None:
+    """The result of the bake before the alignment in a bake folder made with ``--align pose``, if it is
+    one."""
+    record = Path(out) / UNALIGNED / "bake.json"
+    return read_result(record, BakeResult) if record.is_file() else None
 
 
 @contextlib.contextmanager

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from avh import checks
-from avh.bake.stage import UNALIGNED, BakeResult
+from avh.bake.stage import BakeResult, read_unaligned
 from avh.capture.ingest import ImportResult
 from avh.dataset.index import DatasetIndex, read_index
 from avh.errors import AvhError
@@ -447,8 +447,7 @@ def run(config: ReportConfig) -> Path:
     dataset = run_dataset(run)
     index = read_index(dataset)
     bake = read_result(dataset / "bake.json", BakeResult) if (dataset / "bake.json").is_file() else None
-    before = dataset / UNALIGNED / "bake.json"
-    unaligned = read_result(before, BakeResult) if bake is not None and before.is_file() else None
+    unaligned = read_unaligned(dataset) if bake is not None else None
     capture_dir = Path(index.capture) if index.capture else None
     parts = [
         f"<h1>avh report: {html.escape(str(run))}</h1>",
