@@ -110,3 +110,27 @@ def test_bad_shapes_give_clear_errors(anny_body, kwargs):
 def test_cache_is_pruned_to_the_compact_file(anny_body):
     files = [p.name for p in cache_dir().glob("v*/*.safetensors")]
     assert files and all(name.startswith("build_compact_model_data_") for name in files)
+
+
+def test_pose_jacobian_is_the_skinnings_derivative(anny_body):
+    """The exact Jacobian against central differences of the forward pass (float64), at a random pose
+    and a non-default shape; its vertices are the forward pass's."""
+    from avh.body.anny import AnnyBody
+
+    body64 = AnnyBody(torch.float64)
+    g = torch.Generator().manual_seed(3)
+    pose = torch.randn(23, 3, generator=g, dtype=torch.float64) * 0.4
+    shape = torch.linspace(0.3, 0.7, body64.shape_dim, dtype=torch.float64)
+    vertices, jacobian = body64.pose_jacobian(pose, shape)
+    assert jacobian.shape == (body64.n_vertices, 3, 69)
+    eps = 1e-6
+    values = pose.reshape(-1).repeat(2 * 69, 1)
+    values[0::2] += eps * torch.eye(69, dtype=torch.float64)
+    values[1::2] -= eps * torch.eye(69, dtype=torch.float64)
+    posed = body64.forward(values.reshape(-1, 23, 3), shape).vertices
+    central = ((posed[0::2] - posed[1::2]) / (2 * eps)).permute(1, 2, 0)
+    assert torch.allclose(vertices, body64.forward(pose[None], shape).vertices[0], atol=1e-10)
+    assert (jacobian - central).abs().max() < 1e-6
+    assert central.abs().max() > 0.5  # the test has something to compare
+    with pytest.raises(AvhError, match="pose must have shape"):
+        body64.pose_jacobian(pose[:5], shape)

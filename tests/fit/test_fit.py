@@ -18,7 +18,7 @@ from avh.body.fit import FrameFit, posed_world
 from avh.capture.layout import read_capture, read_fit
 from avh.errors import AvhError
 from avh.fit import stage
-from avh.fit.refine import FitConfig, FitError, ScanTarget, _kernel, refine
+from avh.fit.refine import FitConfig, FitError, ScanTarget, _differences, _kernel, linearize, refine
 from avh.fit.stage import FitStageConfig, RefinedFits
 from avh.geometry.mesh import Mesh, vertex_normals
 
@@ -34,6 +34,20 @@ def test_kernel_ignores_clothes_room_and_penalises_both_sides():
     assert k[:3].abs().max() == 0  # inside the clothes' room: free
     assert k[3] == pytest.approx(0.5) and k[4] == pytest.approx(0.5)  # 1 cm beyond either side: half
     assert 0.99 < k[5] < 1  # far outliers saturate
+
+
+def test_the_linearisation_with_the_exact_pose_jacobian_matches_differences(anny_body):
+    """The body's exact pose columns and the shape's differences, against differences of everything."""
+    g = torch.Generator().manual_seed(5)
+    pose = torch.randn(23, 3, generator=g, dtype=torch.float64) * 0.3
+    shape = torch.full((anny_body.shape_dim,), 0.5, dtype=torch.float64)
+    shape[0] = 1.0  # differenced downwards
+    rest, jacobian = linearize(anny_body, pose, shape, True, 1e-3)
+    rest_d, jacobian_d = _differences(anny_body, pose, shape, True, True, 1e-3)
+    assert jacobian.shape == jacobian_d.shape == (anny_body.n_vertices, 3, 69 + anny_body.shape_dim)
+    assert (rest - rest_d).abs().max() < 1e-5
+    assert (jacobian - jacobian_d).abs().max() < 5e-3  # the differences' own error at a 1e-3 step
+    assert jacobian_d[..., 69:].abs().max() > 0.01
 
 
 def test_a_perturbed_pose_is_recovered_from_the_offset_body_surface(anny_body):

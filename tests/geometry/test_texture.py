@@ -1,8 +1,8 @@
 import numpy as np
 
 from avh.geometry.primitives import uv_sphere
-from avh.geometry.texture import atlas_coverage, atlas_lookup, sample_map
-from avh.geometry.uv import rasterize_uv, uv_coverage
+from avh.geometry.texture import atlas_coverage, atlas_lookup, covered_sample, sample_map
+from avh.geometry.uv import TexelCoverage, rasterize_uv, uv_coverage
 
 
 def test_atlas_lookup_near_chart_borders_ignores_the_background():
@@ -18,6 +18,8 @@ def test_atlas_lookup_near_chart_borders_ignores_the_background():
     query = b @ uv
     got = atlas_lookup(tex, uv, uv_faces, query)
     assert (got == [0, 200, 0]).all()
+    lazy = covered_sample(tex, TexelCoverage(uv, uv_faces, 16, 16), query)  # the coverage of few texels
+    assert np.array_equal(lazy, covered_sample(tex, uv_coverage(uv, uv_faces, 16, 16), query))
     # Interior bilinear lookups interpolate: halfway between two texel centres of a gradient.
     grad = np.zeros((16, 16, 3), np.uint8)
     grad[..., 0] = (np.arange(16) * 10)[None, :]

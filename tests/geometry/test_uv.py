@@ -2,7 +2,7 @@ import numpy as np
 
 from avh.geometry.mesh import interpolate, uniform_laplacian, vertex_normals, weld
 from avh.geometry.primitives import sphere_direction, uv_sphere
-from avh.geometry.uv import rasterize_uv, texel_centres, texel_map, uv_coverage
+from avh.geometry.uv import TexelCoverage, rasterize_uv, texel_centres, texel_map, uv_coverage
 
 
 def _square(lo: float = 0.25, hi: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
@@ -78,6 +78,21 @@ def test_uv_coverage_matches_exact_rasterisation():
         for h, w in [(64, 64), (37, 91)]:
             exact = rasterize_uv(uvs, f, h, w)[0] >= 0
             assert np.array_equal(uv_coverage(uvs, f, h, w), exact)
+
+
+def test_texel_coverage_decides_the_texels_asked_as_the_whole_map():
+    rng = np.random.default_rng(1)
+    sphere = uv_sphere(12, 24)
+    for uvs, f in [
+        (rng.random((300, 2)).astype(np.float32), rng.integers(0, 300, (100, 3))),
+        (sphere.uv * 0.5 + 0.2, sphere.uv_faces),
+    ]:
+        exact = (rasterize_uv(uvs, f, 37, 91)[0] >= 0).ravel()
+        lazy = TexelCoverage(uvs, f, 37, 91)
+        asked = rng.integers(0, exact.size, 500)
+        assert np.array_equal(lazy[asked], exact[asked])
+        assert (lazy.state >= 0).sum() == len(np.unique(asked))  # only those were decided
+        assert np.array_equal(lazy[np.arange(exact.size)], exact)
 
 
 def test_texel_map_leaves_out_excluded_faces():

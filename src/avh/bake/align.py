@@ -32,8 +32,8 @@ from avh.errors import AvhError
 from avh.fit.refine import linearize
 from avh.geometry.engine import RayEngine, tangent_frames
 from avh.geometry.mesh import Mesh, interpolate, normalize
-from avh.geometry.texture import atlas_coverage, covered_sample
-from avh.geometry.uv import TexelMap
+from avh.geometry.texture import covered_sample
+from avh.geometry.uv import TexelCoverage, TexelMap
 
 
 @dataclass
@@ -111,7 +111,7 @@ class ScanColours:
             self.uv = np.asarray(scan.uv, np.float32)
             self.uv_faces = np.asarray(scan.uv_faces, np.int64)
             self.texture = np.asarray(scan.texture)
-            self.covered = atlas_coverage(self.uv, self.uv_faces, *self.texture.shape[:2])
+            self.covered = TexelCoverage(self.uv, self.uv_faces, *self.texture.shape[:2])
         else:
             assert scan.colors is not None
             self.colors = np.asarray(scan.colors, np.float64) / 255.0

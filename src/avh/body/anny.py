@@ -130,6 +130,7 @@ class AnnyBody:
                 f"middle_01_{side}"
             )
         self._default_heads: dict[str, np.ndarray] | None = None
+        self._rows: list[torch.Tensor] | None = None
         self.skinning_weights = self._fold_weights(model.dense_vertex_bone_weights.numpy())
         self.valid_faces = self._skin_component()
 
@@ -175,6 +176,51 @@ class AnnyBody:
         deltas = torch.eye(4, dtype=pose.dtype).repeat(batch, len(self.bone_labels), 1, 1)
         deltas[:, index, :3, :3] = rotations[:, joint]
         return deltas
+
+    def pose_jacobian(
+        self, pose: torch.Tensor, shape: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Root-frame vertices (V, 3) of ``forward(pose, shape)`` for one (23, 3) pose, and their exact
+        Jacobian (V, 3, 69) with respect to the pose's axis-angle values.
+
+        Linear blend skinning is linear in the bone transforms, v = Σ_b w_b T_b x̄, so ∂v = Σ_b w_b ∂T_b x̄:
+        the bones' kinematics (53 transforms) are differentiated in forward mode and contracted with each
+        bone's vertices, instead of posing the whole mesh once per pose value."""
+        model = self.model
+        _, phenotypes, changes, actions = model.get_tensor_inputs(
+            None, self._phenotypes(shape, 1), None, None
+        )
+        rest = model.get_rest_model(
+            model._get_phenotype_blendshape_coefficients(phenotypes, changes, actions)
+        )
+        rest_poses = rest["rest_bone_poses"]
+
+        def transforms(values: torch.Tensor) -> torch.Tensor:
+            deltas = self.bone_deltas(values.reshape(1, -1, 3))
+            return model.get_bone_transforms(deltas, rest_poses)[0][0, :, :3, :]
+
+        values = torch.as_tensor(pose, dtype=self.dtype).reshape(-1)
+        if values.numel() != 3 * (len(SMPL_JOINTS) - 1):
+            raise AvhError(f"anny pose must have shape ({len(SMPL_JOINTS) - 1}, 3), got {tuple(pose.shape)}")
+        bones = transforms(values)  # (B, 3, 4)
+        d_bones = torch.func.jacfwd(transforms)(values)  # (B, 3, 4, P)
+        rest_vertices = rest["rest_vertices"][0]
+        homogeneous = torch.cat([rest_vertices, torch.ones_like(rest_vertices[:, :1])], dim=1)
+        weights = model.dense_vertex_bone_weights
+        vertices = torch.einsum("vb,brc,vc->vr", weights, bones, homogeneous)
+        jacobian = torch.zeros(len(rest_vertices), 3, values.numel(), dtype=self.dtype)
+        for bone, rows in enumerate(self._bone_rows()):
+            if len(rows):
+                moved = torch.einsum("rcp,vc->vrp", d_bones[bone], homogeneous[rows])
+                jacobian[rows] += weights[rows, bone, None, None] * moved
+        return vertices, jacobian
+
+    def _bone_rows(self) -> list[torch.Tensor]:
+        """Each bone's skinned vertices (nonzero weight), found once."""
+        if self._rows is None:
+            weights = self.model.dense_vertex_bone_weights
+            self._rows = [torch.nonzero(weights[:, b]).squeeze(1) for b in range(weights.shape[1])]
+        return self._rows
 
     def rest_bone_heads(self, shape: torch.Tensor | None = None) -> dict[str, np.ndarray]:
         """Each bone's head at rest (root frame), by bone name (the default shape's computed once)."""

@@ -79,6 +79,18 @@ class BodyModel(Protocol):
         ...
 
 
+@runtime_checkable
+class PoseJacobian(Protocol):
+    """A body model that gives the exact Jacobian of its root-frame vertices in the pose (else the fit
+    and the alignment difference the forward pass)."""
+
+    def pose_jacobian(
+        self, pose: torch.Tensor, shape: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """For one (J-1, 3) pose: the root-frame vertices (V, 3) and their Jacobian (V, 3, 3·(J-1))."""
+        ...
+
+
 def check_pose(
     pose: torch.Tensor,
     n_pose_joints: int,

@@ -1,8 +1,9 @@
 """Refine body fits to scans: per frame pose, global rotation and translation; optionally one shape shared
 by several frames.
 
-The body is linearised around the current estimate in its root frame (finite differences of the pose and
-shape parameters, one batched forward pass), the global rotation and translation are applied exactly.
+The body is linearised around the current estimate in its root frame (the pose's exact Jacobian where the
+body model gives it, else finite differences; the shape's by finite differences), the global rotation and
+translation are applied exactly.
 Each *round* finds correspondences on the current body (its valid vertices → closest scan points, and
 scan samples → closest body points), then minimises, with L-BFGS on the linearised body,
 
@@ -26,6 +27,7 @@ import torch
 
 from avh import checks
 from avh.body import BodyModel
+from avh.body.base import PoseJacobian
 from avh.body.fit import FrameFit, posed_world
 from avh.errors import AvhError
 from avh.geometry.engine import RayEngine
@@ -70,7 +72,7 @@ class FitConfig:
     min_matched: float = 0.1
     """A frame with fewer of its body vertices matched to the scan than this share fails."""
     step: float = 1e-3
-    """Finite-difference step of the linearisation (radians; shape units)."""
+    """Finite-difference step of the linearisation (radians; shape units) where it is not exact."""
 
     def __post_init__(self) -> None:
         checks.finite(self)
@@ -231,21 +233,36 @@ class _Frame:
 def linearize(
     body: BodyModel, pose: torch.Tensor, shape: torch.Tensor, with_shape: bool, step: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Root-frame vertices (V, 3) of ``body(pose, shape)`` and their Jacobian (V, 3, P) by forward
-    differences: P = the pose's 3·J values, then (``with_shape``) the shape values. A shape value within
-    ``step`` of 1 is differenced downwards."""
-    n_pose = pose.numel()
-    n = n_pose + (len(shape) if with_shape else 0)
+    """Root-frame vertices (V, 3) of ``body(pose, shape)`` and their Jacobian (V, 3, P): P = the pose's
+    3·J values, then (``with_shape``) the shape values. The pose's columns are exact where the body
+    gives them (:class:`~avh.body.base.PoseJacobian`), else forward differences; the shape's are forward
+    differences, a shape value within ``step`` of 1 being differenced downwards."""
+    if isinstance(body, PoseJacobian):
+        rest, jacobian = (t.double() for t in body.pose_jacobian(pose, shape))
+        if with_shape:
+            jacobian = torch.cat([jacobian, _differences(body, pose, shape, False, True, step)[1]], dim=2)
+        return rest, jacobian
+    return _differences(body, pose, shape, True, with_shape, step)
+
+
+def _differences(
+    body: BodyModel, pose: torch.Tensor, shape: torch.Tensor, of_pose: bool, of_shape: bool, step: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`linearize` by forward differences (one batched forward pass) of the pose's and/or the
+    shape's values."""
+    n_pose = pose.numel() if of_pose else 0
+    n = n_pose + (len(shape) if of_shape else 0)
     poses = pose.reshape(1, -1).repeat(n + 1, 1)
-    poses[1 : n_pose + 1] += step * torch.eye(n_pose, dtype=pose.dtype)
+    if of_pose:
+        poses[1 : n_pose + 1] += step * torch.eye(n_pose, dtype=pose.dtype)
     shapes = shape.reshape(1, -1).repeat(n + 1, 1)
     signs = torch.where(shape + step > 1.0, -1.0, 1.0).to(shape.dtype)
-    if with_shape:
+    if of_shape:
         shapes[n_pose + 1 :] += step * torch.diag(signs)
     with torch.no_grad():
         v = body.forward(poses.reshape(n + 1, -1, 3).float(), shapes.float()).vertices.double()
     diff = (v[1:] - v[:1]) / step
-    if with_shape:
+    if of_shape:
         diff[n_pose:] *= signs[:, None, None]
     return v[0], diff.permute(1, 2, 0).contiguous()
 

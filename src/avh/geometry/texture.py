@@ -12,7 +12,7 @@ import numpy as np
 
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh, interpolate
-from avh.geometry.uv import uv_coverage
+from avh.geometry.uv import TexelCoverage, uv_coverage
 from avh.storage import existing_file, native_output_hidden
 
 GUTTER = 2
@@ -56,11 +56,14 @@ def atlas_sample(
     return covered_sample(texture, atlas_coverage(uv, uv_faces, h, w), query_uv)
 
 
-def covered_sample(texture: np.ndarray, covered: np.ndarray, query_uv: np.ndarray) -> np.ndarray:
-    """:func:`atlas_sample` with the atlas' coverage (H, W) given (:func:`atlas_coverage`), for many
-    lookups in one atlas."""
+def covered_sample(
+    texture: np.ndarray, covered: np.ndarray | TexelCoverage, query_uv: np.ndarray
+) -> np.ndarray:
+    """:func:`atlas_sample` with the atlas' coverage given: the (H, W) map (:func:`atlas_coverage`), for
+    many lookups in one atlas, or a :class:`~avh.geometry.uv.TexelCoverage`, for few."""
     h, w = texture.shape[:2]
-    covered = covered.ravel()
+    if isinstance(covered, np.ndarray):
+        covered = covered.ravel()
     flat = texture.reshape(-1, 3)
     px = query_uv[:, 0] * w - 0.5
     py = (1.0 - query_uv[:, 1]) * h - 0.5
@@ -69,12 +72,15 @@ def covered_sample(texture: np.ndarray, covered: np.ndarray, query_uv: np.ndarra
     x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
     color = np.zeros((len(query_uv), 3), np.float32)
     total = np.zeros(len(query_uv), np.float32)
-    for dy, wy in ((0, 1 - fy), (1, fy)):
-        for dx, wx in ((0, 1 - fx), (1, fx)):
-            idx = np.clip(y0 + dy, 0, h - 1) * w + np.clip(x0 + dx, 0, w - 1)
-            weight = wx * wy * covered[idx]
-            color += weight[:, None] * flat[idx]
-            total += weight
+    corners = [(dy, wy, dx, wx) for dy, wy in ((0, 1 - fy), (1, fy)) for dx, wx in ((0, 1 - fx), (1, fx))]
+    index = np.stack(
+        [np.clip(y0 + dy, 0, h - 1) * w + np.clip(x0 + dx, 0, w - 1) for dy, _, dx, _ in corners]
+    )
+    inside = covered[index.ravel()].reshape(index.shape)
+    for (_, wy, _, wx), idx, ok in zip(corners, index, inside, strict=True):
+        weight = wx * wy * ok
+        color += weight[:, None] * flat[idx]
+        total += weight
     nearest = np.clip(np.rint(py), 0, h - 1).astype(np.int64) * w + np.clip(np.rint(px), 0, w - 1).astype(
         np.int64
     )

@@ -143,3 +143,27 @@ def uv_coverage(uv: np.ndarray, uv_faces: np.ndarray, height: int, width: int) -
     directions = np.broadcast_to(np.array([0.0, 0.0, -1.0], np.float32), origins.shape)
     covered[candidates] = RayEngine(flat, uv_faces).cast(origins, directions).hit
     return covered.reshape(height, width)
+
+
+class TexelCoverage:
+    """:func:`uv_coverage` decided only at the texels asked for, each once (an exact UV-space ray test, as
+    at the layout's borders there): for a few thousand lookups in a large atlas, where the whole map
+    (~0.25 s at 2048²) would cost more than the lookups."""
+
+    def __init__(self, uv: np.ndarray, uv_faces: np.ndarray, height: int, width: int) -> None:
+        flat = np.zeros((len(uv), 3), np.float32)
+        flat[:, :2] = uv
+        self.engine = RayEngine(flat, uv_faces)
+        self.height, self.width = height, width
+        self.state = np.full(height * width, -1, np.int8)  # -1: not decided yet
+
+    def __getitem__(self, flat_index: np.ndarray) -> np.ndarray:
+        """Whether the texels at ``flat_index`` (row-major) are covered."""
+        new = np.unique(flat_index[self.state[flat_index] < 0])
+        if len(new):
+            origins = np.ones((len(new), 3), np.float32)
+            origins[:, 0] = (new % self.width + 0.5) / self.width
+            origins[:, 1] = 1.0 - (new // self.width + 0.5) / self.height
+            down = np.broadcast_to(np.array([0.0, 0.0, -1.0], np.float32), origins.shape)
+            self.state[new] = self.engine.cast(origins, down).hit
+        return self.state[flat_index] == 1
