@@ -40,21 +40,24 @@ def files(root: Path) -> dict[str, Path]:
     }
 
 
-def without_timings(value):
+def without_timings(value, left_out: frozenset[str] = frozenset()):
     if isinstance(value, dict):
-        return {k: without_timings(v) for k, v in value.items() if k not in TIMINGS}
+        return {k: without_timings(v, left_out) for k, v in value.items() if k not in TIMINGS | left_out}
     return value
 
 
-def assert_same_files(serial: Path, cluster: Path, records: tuple[str, ...] = ()) -> None:
+def assert_same_files(
+    serial: Path, cluster: Path, records: tuple[str, ...] = (), left_out: frozenset[str] = frozenset()
+) -> None:
     """The two folders hold the same files with the same bytes; the JSON files named ``records`` (per
-    frame: stats) the same but for their timings and the folder's own name."""
+    frame: stats) the same but for their timings, the keys ``left_out`` and the folder's own name."""
     ours, theirs = files(serial), files(cluster)
     assert list(ours) == list(theirs)
     for name, path in ours.items():
         if path.name in records:
             text = theirs[name].read_text().replace(str(cluster), str(serial))
-            assert without_timings(json.loads(path.read_text())) == without_timings(json.loads(text)), name
+            ours_record, theirs_record = json.loads(path.read_text()), json.loads(text)
+            assert without_timings(ours_record, left_out) == without_timings(theirs_record, left_out), name
         else:
             assert path.read_bytes() == theirs[name].read_bytes(), name
 
@@ -113,6 +116,19 @@ def test_bake_on_demand_on_a_cluster_writes_the_serial_dataset(small_capture, da
     assert (tmp_path / "cluster" / "dataset.json").is_file()
 
 
+def test_the_aligned_bake_on_a_cluster_is_the_serial_one(small_capture, dask_cluster, tmp_path):
+    """``avh bake --align pose --scheduler``: both bakes and the alignment's rounds on the cluster."""
+    capture = small_capture / "serial"
+    common = ["bake", capture, "--frames", "0,1,2", "--res", 32, "--align", "pose", "--align-texels", 300]
+    for name, more in (("serial", []), ("cluster", ["--scheduler", dask_cluster])):
+        result = CliRunner().invoke(app, [str(a) for a in [*common, "--out", tmp_path / name, *more]])
+        assert result.exit_code == 0, result.output
+    records = ("stats.json", "bake.json", "settings.json")
+    # a frame's inputs digest the folder of its fits, each bake's own aligned_fits
+    assert_same_files(tmp_path / "serial", tmp_path / "cluster", records, frozenset({"inputs"}))
+    assert (tmp_path / "cluster" / "aligned_fits" / "align.json").is_file()
+
+
 def test_novel_pose_truth_on_a_cluster_is_the_serial_truth(small_capture, dask_cluster):
     capture = small_capture / "serial"
     serial, seed = novel_dataset(capture, 3, 32)
@@ -156,7 +172,7 @@ def test_a_worker_killed_mid_frame_loses_no_frame(small_capture, two_workers, tm
     baker = FrameBaker(capture, out, config, fits)
     args = (capture, out, config, fits, False)
     die = functools.partial(bake_or_die, marker)
-    stats = dict(map_frames(die, [1, 2, 3], two_workers, bake_stage._init_worker, args))
+    stats = dict(map_frames(die, [1, 2, 3], two_workers, bake_stage.init_worker, args))
     assert marker.exists()  # a worker died
     assert int(marker.read_text()) != os.getpid()
     result = write_summary(baker, {f: stats[f] for f in [1, 2, 3]})

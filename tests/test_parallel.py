@@ -39,6 +39,38 @@ def test_workers_run_in_other_processes_and_cover_every_frame():
     assert os.getpid() not in {r[1] for r in out.values()}
 
 
+def test_a_session_keeps_the_local_workers_of_one_initializer_for_every_map():
+    config = ExecutorConfig(workers=2)
+    with parallel.session(config):
+        first = dict(map_frames(_work, range(4), config, _init, (100,)))
+        again = dict(map_frames(_work, range(4), config, _init, (100,)))
+        other = dict(map_frames(_work, range(4), config, _init, (200,)))
+    assert {r[0] for r in again.values()} == {100, 101, 102, 103} and {r[0] for r in other.values()} == {
+        200,
+        201,
+        202,
+        203,
+    }
+    workers = {r[1] for r in first.values()}
+    assert {r[1] for r in again.values()} <= workers  # the same processes, initialised once
+    assert {r[2] for r in again.values()} == {1}
+    assert not {r[1] for r in other.values()} & workers  # other arguments: workers of their own
+    assert not parallel._local_pools  # the session shut its pools down
+    outside = dict(map_frames(_work, range(4), config, _init, (100,)))
+    assert not {r[1] for r in outside.values()} & workers
+
+
+def test_a_kept_pool_whose_worker_died_is_not_kept(tmp_path):
+    config = ExecutorConfig(workers=2)
+    log = tmp_path / "attempts"
+    with parallel.session(config):
+        assert dict(map_frames(functools.partial(_attempt, log), range(6, 10), config)) == {
+            f: f for f in range(6, 10)
+        }
+        assert not parallel._local_pools[repr(config)]  # broken: shut down, the retry's pool was its own
+        assert dict(map_frames(functools.partial(_attempt, log), [8, 9], config)) == {8: 8, 9: 9}
+
+
 def test_an_exception_propagates():
     with pytest.raises(ValueError, match="broken frame 13"):
         list(map_frames(_work, [12, 13], ExecutorConfig(workers=2, retries=0), _init, (0,)))

@@ -137,30 +137,46 @@ def _map_local(
     initializer: Callable[..., Any] | None,
     initargs: tuple,
 ) -> Iterator[tuple[T, R]]:
-    """Run ``frames`` in local worker processes; the frames that did not finish (their worker died, which
-    breaks the pool, or ``fn`` raised anything but an :class:`AvhError`) run again in a fresh pool, up
-    to ``config.retries`` times."""
+    """Run ``frames`` in local worker processes (the pool that :func:`session` keeps for this
+    initializer and these arguments, if any); the frames that did not finish (their worker died, which
+    breaks the pool, or ``fn`` raised anything but an :class:`AvhError`) run again in a fresh pool, up to
+    ``config.retries`` times."""
     todo = list(range(len(frames)))
+    kept = _local_pools.get(repr(config))
+    key = hashlib.sha256(pickle.dumps((initializer, initargs))).hexdigest()
     for attempt in range(config.retries + 1):
         failed: dict[int, BaseException] = {}
-        with ProcessPoolExecutor(
-            max_workers=min(config.workers, len(todo)),
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_local,
-            initargs=(initializer, initargs),
-        ) as pool:
+        pools = kept if attempt == 0 else None  # a retry takes a fresh pool of its own
+        if pools is not None and key in pools:
+            pool = pools[key]
+        else:
+            pool = ProcessPoolExecutor(
+                max_workers=config.workers if pools is not None else min(config.workers, len(todo)),
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_local,
+                initargs=(initializer, initargs),
+            )
+            if pools is not None:
+                pools[key] = pool
+        finished = False
+        try:
             futures = {pool.submit(fn, frames[i]): i for i in todo}
             for future in as_completed(futures):
                 i = futures[future]
                 try:
                     result = future.result()
                 except AvhError:  # bad input: the same again would fail the same way
-                    pool.shutdown(cancel_futures=True)
                     raise
                 except Exception as exc:  # a dead worker (BrokenProcessPool) or a failed frame
                     failed[i] = exc
                     continue
                 yield frames[i], result
+            finished = not failed
+        finally:
+            if pools is None or not finished:  # a kept pool stays for the session's next map if all went well
+                pool.shutdown(cancel_futures=True)
+                if pools is not None:
+                    del pools[key]
         if not failed:
             return
         todo = sorted(failed)
@@ -201,15 +217,28 @@ def single_threaded() -> None:
 
 _clients: dict[str, Any] = {}
 """The Dask clients that :func:`session` keeps open, by the executor they serve."""
+_local_pools: dict[str, dict[str, ProcessPoolExecutor]] = {}
+"""The local worker pools that :func:`session` keeps, by the executor they serve, then by the digest of
+their initializer and its arguments."""
 
 
 @contextlib.contextmanager
 def session(config: ExecutorConfig) -> Iterator[None]:
-    """Keep ``config``'s Dask client (and the cluster of ``cluster``) open inside the block, for a stage
-    that maps frames several times (bake on demand); nothing to do for local processes."""
+    """Keep ``config``'s workers inside the block, for a stage that maps frames several times (bake on
+    demand, the alignment's rounds): its Dask client (and the cluster of ``cluster``), or its local
+    worker pools, one per initializer and arguments, so that a worker starts and builds what frames
+    share once, not once per map."""
     name = repr(config)
-    if not config.dask or name in _clients:
+    if name in _clients or name in _local_pools or config.serial:
         yield
+        return
+    if not config.dask:
+        _local_pools[name] = {}
+        try:
+            yield
+        finally:
+            for pool in _local_pools.pop(name).values():
+                pool.shutdown()
         return
     with _client(config) as client:
         _clients[name] = client
@@ -300,13 +329,15 @@ def _run_on_worker(fn: Callable[[T], R], key: str, setup: tuple, frame: T) -> R 
 
 
 @contextlib.contextmanager
-def one_thread() -> Iterator[None]:
+def one_thread(blas: bool = False) -> Iterator[None]:
     """Run torch on one thread inside the block, for small tensors: on the shared 2-core dev machine two
     OpenMP threads made the registration's sparse products 18× slower (5.4 ms vs 0.3 ms) and a fit
-    refinement 12× slower (25 s vs 2 s a frame)."""
+    refinement 12× slower (25 s vs 2 s a frame). ``blas``: numpy's BLAS too, so that the block computes
+    inline exactly as in a single-threaded worker (:func:`single_threaded`)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        yield
+        with threadpool_limits(1) if blas else contextlib.nullcontext():
+            yield
     finally:
         torch.set_num_threads(threads)

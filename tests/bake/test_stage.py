@@ -262,6 +262,29 @@ def test_align_pose_bakes_again_with_the_aligned_fits(tiny_capture, tmp_path):
         run(dataclasses.replace(config, align="none"))
 
 
+def test_the_alignment_on_local_workers_is_the_inline_alignment(tiny_capture, tmp_path):
+    from avh.bake.align import AlignConfig
+    from avh.parallel import ExecutorConfig
+
+    config = BakeStageConfig(
+        tiny_capture[0],
+        tmp_path / "inline",
+        frames=[0, 1, 2],
+        align="pose",
+        bake=BakeConfig(resolution=32),
+        alignment=AlignConfig(rounds=2, iterations=3, texels=300),
+    )
+    run(config)
+    run(dataclasses.replace(config, out=tmp_path / "workers", executor=ExecutorConfig(workers=2)))
+    for name in ["align.json", "000000.json", "000001.json", "000002.json"]:
+        inline, workers = (
+            json.loads((tmp_path / d / "aligned_fits" / name).read_text()) for d in ("inline", "workers")
+        )
+        assert workers == inline, name
+    moved = json.loads((tmp_path / "inline" / "aligned_fits" / "align.json").read_text())["frames"]
+    assert all(s["pose_change_deg"] > 0 for s in moved.values())
+
+
 def test_the_alignments_scan_store_reads_each_scan_once_within_its_budget(tiny_capture, monkeypatch):
     from avh.bake import aligned
 

@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import logging
 import shutil
 from collections.abc import Iterator, Mapping
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,9 @@ from avh.bake.stage import (
     BakeStageConfig,
     FrameBaker,
     bake_settings,
+    init_worker,
     open_bake,
+    worker_baker,
 )
 from avh.bake.stage import run as bake
 from avh.body.fit import FrameFit
@@ -44,6 +47,7 @@ from avh.capture.layout import frame_name, write_fit
 from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import load_scan
+from avh.parallel import ExecutorConfig, map_frames, one_thread, session
 from avh.resume import open_stage
 from avh.storage import write_json
 
@@ -53,11 +57,13 @@ log = logging.getLogger("avh.bake")
 def run(config: BakeStageConfig, fits: FitSource | None = None) -> BakeResult:
     """Bake ``config.frames`` with ``fits``, align every good frame's fit, and bake them again into
     ``config.out`` (layout in the module docstring)."""
-    with aligned_stage(config) as (first, last):
+    with aligned_stage(config) as (first, last), session(config.executor):
         initial = bake(first, fits)
         with open_bake(first, fits) as baker:
             good = [f for f in initial.frames if f not in initial.failed]
-            write_aligned_fits(baker, initial.frames, good, config.alignment, Path(last.fits))
+            write_aligned_fits(
+                baker, initial.frames, good, config.alignment, Path(last.fits), config.executor
+            )
         return bake(last)
 
 
@@ -74,12 +80,17 @@ def aligned_stage(config: BakeStageConfig) -> Iterator[tuple[BakeStageConfig, Ba
 
 
 def write_aligned_fits(
-    baker: FrameBaker, frames: list[int], good: list[int], config: AlignConfig, folder: Path
+    baker: FrameBaker,
+    frames: list[int],
+    good: list[int],
+    config: AlignConfig,
+    folder: Path,
+    executor: ExecutorConfig | int = 1,
 ) -> None:
-    """A fits folder of ``frames`` (baked by ``baker``): the ``good`` ones aligned, the others and the
-    shape as they were."""
+    """A fits folder of ``frames`` (baked by ``baker``): the ``good`` ones aligned (on ``executor``'s
+    workers), the others and the shape as they were."""
     fits_of = {f: baker.fits.fit(f) for f in frames}
-    fits_of |= align_frames(baker, good, config, folder)
+    fits_of |= align_frames(baker, good, config, folder, executor)
     for f, fit in fits_of.items():
         write_fit(folder / f"{frame_name(f)}.json", fit)
     shutil.copyfile(baker.fits.path(), folder / "shape.json")
@@ -104,11 +115,29 @@ class ScanStore:
         return scan
 
 
+@dataclass
+class _Task:
+    """One frame's alignment in a round: all a worker needs beyond its baker."""
+
+    frame: int
+    fit: FrameFit
+    seen: Seen
+    rows: np.ndarray
+    reference: np.ndarray
+    config: AlignConfig
+
+
 def align_frames(
-    baker: FrameBaker, frames: list[int], config: AlignConfig, folder: Path
+    baker: FrameBaker,
+    frames: list[int],
+    config: AlignConfig,
+    folder: Path,
+    executor: ExecutorConfig | int = 1,
 ) -> dict[int, FrameFit]:
-    """The fits of ``frames`` (baked by ``baker``) aligned; their statistics in ``folder/align.json``."""
-    body, shape, texels = baker.body, baker.shape.numpy(), baker.layout.texels
+    """The fits of ``frames`` (baked by ``baker``) aligned; their statistics in ``folder/align.json``.
+    Each round's frames run on ``executor``'s workers (inline: each scan is read once for every round
+    while they fit in ``config.scan_memory_mb``; a worker reads its frame's scan each round)."""
+    texels = baker.layout.texels
     rows = sample(texels, config.texels)
     # only the sample of each frame's maps is kept
     seen = {f: Seen.of(texels, rows, read_maps(baker.frame_dir(f), baker.config.resolution)) for f in frames}
@@ -118,20 +147,46 @@ def align_frames(
     stats: dict[str, dict[str, float]] = {}
     # a scan is kept only for a later round
     scans = ScanStore(baker.capture.scans, config.scan_memory_mb * 1e6 if config.rounds > 1 else 0)
+    args = (baker.capture.root, baker.out, baker.config, baker.fits, baker.retry_failed)
     for k in range(config.rounds if frames else 0):  # no good frame: nothing to align
         ref = reference([colours[f] for f in frames], weights)
-        for f in frames:
-            scan = scans.get(f)
-            scan = dataclasses.replace(scan, vertices=fits[f].to_root(scan.vertices))
-            try:
-                fits[f], colours[f], stats[frame_name(f)] = align_frame(
-                    body, shape, fits[f], scan, texels, rows, seen[f], ref, config
-                )
-            except AvhError as exc:
-                raise AvhError(f"{baker.capture.scans[f]}: {exc}") from exc
+        tasks = [_Task(f, fits[f], seen[f], rows, ref, config) for f in frames]
+        inline = functools.partial(_align, baker, scans)
+        for task, (fit, colour, frame_stats) in map_frames(
+            _align_in_worker, tasks, executor, init_worker, args, inline=inline
+        ):
+            fits[task.frame], colours[task.frame], stats[frame_name(task.frame)] = fit, colour, frame_stats
         changes = [s["pose_change_deg"] for s in stats.values()]
         log.info(
             "alignment round %d: mean joint change %.2f°", k + 1, float(np.mean(changes)) if changes else 0
         )
+    stats = {frame_name(f): stats[frame_name(f)] for f in frames}  # in frame order, however they finished
     write_json(folder / "align.json", {"config": asdict(config), "frames": stats})
     return fits
+
+
+def _align(baker: FrameBaker, scans: ScanStore, task: _Task) -> tuple[FrameFit, np.ndarray, dict[str, float]]:
+    """:func:`~avh.bake.align.align_frame` of one task, its scan from ``scans``."""
+    f = task.frame
+    scan = scans.get(f)
+    scan = dataclasses.replace(scan, vertices=task.fit.to_root(scan.vertices))
+    try:
+        with one_thread(blas=True):  # inline as in a worker, to the bit
+            return align_frame(
+                baker.body,
+                baker.shape.numpy(),
+                task.fit,
+                scan,
+                baker.layout.texels,
+                task.rows,
+                task.seen,
+                task.reference,
+                task.config,
+            )
+    except AvhError as exc:
+        raise AvhError(f"{baker.capture.scans[f]}: {exc}") from exc
+
+
+def _align_in_worker(task: _Task) -> tuple[FrameFit, np.ndarray, dict[str, float]]:
+    baker = worker_baker()
+    return _align(baker, ScanStore(baker.capture.scans, 0), task)

@@ -217,12 +217,18 @@ class FrameBaker:
 _worker: dict[str, FrameBaker] = {}
 
 
-def _init_worker(capture_dir: Path, out: Path, config: BakeConfig, fits: FitSource, retry: bool) -> None:
+def init_worker(capture_dir: Path, out: Path, config: BakeConfig, fits: FitSource, retry: bool) -> None:
+    """A frame worker's start (:func:`~avh.parallel.map_frames`): its baker, for every frame it runs."""
     _worker["baker"] = FrameBaker(capture_dir, out, config, fits, retry)
 
 
+def worker_baker() -> FrameBaker:
+    """The baker :func:`init_worker` built in this worker."""
+    return _worker["baker"]
+
+
 def _bake_in_worker(frame: int) -> dict[str, Any]:
-    return _worker["baker"].bake(frame)
+    return worker_baker().bake(frame)
 
 
 def bake_frames(
@@ -231,7 +237,7 @@ def bake_frames(
     """Bake ``frames`` (on ``executor``'s workers), skipping finished ones; every frame's stats."""
     todo = [f for f in frames if not baker.done(f)]
     args = (baker.capture.root, baker.out, baker.config, baker.fits, baker.retry_failed)
-    done = dict(map_frames(_bake_in_worker, todo, executor, _init_worker, args, inline=baker.bake))
+    done = dict(map_frames(_bake_in_worker, todo, executor, init_worker, args, inline=baker.bake))
     for f in todo:
         stats = done[f]
         status = f"{stats['seconds']['total']:.1f} s" if stats.get("ok") else f"failed: {stats['reason']}"

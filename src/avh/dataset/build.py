@@ -72,7 +72,9 @@ def _run_aligned(config: DatasetStageConfig, fits: FitSource | None) -> DatasetR
             selection, initial = _select(baker, dataclasses.replace(config, bake=first))
             _write_index(baker, config, selection)  # the paper's dataset, for the ablation
             good = selection.train + selection.val
-            write_aligned_fits(baker, initial.frames, good, config.bake.alignment, Path(last.fits))
+            write_aligned_fits(
+                baker, initial.frames, good, config.bake.alignment, Path(last.fits), config.bake.executor
+            )
         with open_bake(last) as baker:
             bake = _bake_selected(baker, config, selection)
             _write_index(baker, config, selection)
