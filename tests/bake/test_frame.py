@@ -58,6 +58,25 @@ def test_sphere_onto_smaller_sphere(scan_sphere, direction_color, body, layout, 
     assert set(st["seconds"]) >= {"register", "correspond", "visibility_scan", "inpaint", "total"}
 
 
+def test_a_match_beyond_the_distance_clip_is_inpainted(scan_sphere, body, layout):
+    """A cap of the scan pushed far out: its texels' rays still meet it (the paper would keep those
+    matches with κ = 0, and a spike in the maps); they are inpainted from the good matches around."""
+    radial = scan_sphere.vertices / np.linalg.norm(scan_sphere.vertices, axis=1, keepdims=True)
+    pushed = dataclasses.replace(
+        scan_sphere, vertices=np.where(radial[:, :1] > 0.9, 1.6 * scan_sphere.vertices, scan_sphere.vertices)
+    )
+    maps = bake_frame(body, pushed, layout, BakeConfig(resolution=64, register=False))
+    tm = layout.texels
+    s, truth = _truth(layout, body)
+    d = np.linalg.norm(maps.displacement.reshape(-1, 3)[tm.texels], axis=1)
+    cap = (s / np.linalg.norm(s, axis=1, keepdims=True))[:, 0] > 0.97
+    clip = np.linalg.norm(body.vertices.max(0) - body.vertices.min(0)) / 50
+    assert cap.sum() > 10 and maps.stats["far_matches"] > 0
+    assert (maps.confidence.ravel()[tm.texels][cap] == 0).all()
+    assert d[cap].max() < clip  # the good matches' ~5 cm, not the cap's 65 cm
+    assert np.abs(d[~cap & (d < clip)] - (1 - BODY_RADIUS)).mean() < 2e-3
+
+
 def test_write_frame_round_trip(tmp_path, scan_sphere, body, layout):
     cfg = BakeConfig(resolution=64, register=False)
     maps = bake_frame(body, scan_sphere, layout, cfg)

@@ -232,8 +232,9 @@ def _maps_digest(out, frames, resolution):
 def test_align_none_bakes_the_papers_maps_to_the_bit(tiny_capture, tmp_path):
     capture, _ = tiny_capture
     run(BakeStageConfig(capture, tmp_path, frames=[0, 1], align="none", bake=BakeConfig(resolution=64)))
-    # the digest of these maps as main baked them before the alignment existed (a02a248)
-    assert _maps_digest(tmp_path, [0, 1], 64) == "43fff8bb842d6bdc"
+    # the digest of these maps as main baked them before the alignment existed (a02a248: 43fff8bb842d6bdc),
+    # but for the matches beyond the distance clip, inpainted since (test_frame.py)
+    assert _maps_digest(tmp_path, [0, 1], 64) == "234191afb2d54087"
 
 
 def test_align_pose_bakes_again_with_the_aligned_fits(tiny_capture, tmp_path):

@@ -3,8 +3,10 @@
 The paper's section "Shadow models: Mapping to SMPL uv-space": register M^S onto the scan (M^R), map
 every texel of the body's UV layout to M^R (point r, normal n) and to M^S (twin s), match r to the
 scan by the two-ray rule (hit x), take the scan's color at x and the displacement d = x − s, score the
-match (κ = v · w · δ · nms), and inpaint what is missing. Both meshes come in the posed body's root
-frame, so d is in that frame too.
+match (κ = v · w · δ · nms), and inpaint what is missing: texels without a match and, beyond the paper,
+matches at or beyond the distance score's clip (δ = 0, worthless by that score, which would leave a
+wrong colour and a spike in the maps). Both meshes come in the posed body's root frame, so d is in that
+frame too.
 """
 
 from __future__ import annotations
@@ -248,7 +250,11 @@ def bake_frame(
     kappa = np.where(ok, v * w * delta * nms, 0.0).astype(np.float32)
     terms = {name: float(x[ok].mean()) for name, x in (("v", v), ("w", w), ("delta", delta), ("nms", nms))}
     clock.lap("confidence")
-    known = tm.image(ok, fill=False)
+    # a match as far as the clip or farther (δ = 0) is worthless by the paper's own score; kept, its
+    # colour and displacement would be in the maps (a finger's ray that meets the thigh: a metre), so it
+    # is inpainted like a texel without a match
+    far = ok & (delta <= 0)
+    known = tm.image(ok & ~far, fill=False)
     texture, displacement_map = layout.inpainter.fill([tm.image(colors), tm.image(displacement)], known)
     clock.lap("inpaint")
 
@@ -259,6 +265,7 @@ def bake_frame(
         "mean_confidence": float(kappa.mean()),
         "coverage_0.5": float(np.mean(kappa >= 0.5)),
         "matched": float(ok.mean()),
+        "far_matches": float(far.mean()),
         "mean_terms_matched": terms,
         "cases": matches.counts(),
         "mean_match_distance_mm": float(matches.distance[ok].mean() * 1000),
