@@ -4,12 +4,18 @@ brought into the fit's root frame, rendered from a ring of cameras (:mod:`avh.mo
 
 This measure does not depend on the UV parametrisation: an error that every frame's maps share (a body
 point that lies elsewhere on the truth's own layout in every frame alike) counts only as far as it
-moves what the images show.
+moves what the images show. The images are lit from the camera, as ``avh evaluate``'s are, so the
+geometry shows too; ``--unlit`` compares the colours alone.
 
-    PYTHONPATH=src python benchmarks/bake_images.py BAKE [BAKE ...] --cameras 8 --height 512
+    PYTHONPATH=src python benchmarks/bake_images.py BAKE [BAKE ...] --cameras 8 --height 512 [--unlit]
 
 Each BAKE is a bake folder of a synthetic capture (``avh bake``; with ``--align pose`` its ``unaligned/``
 folder is one too). One row per bake, pooled over its good frames (and the cameras).
+
+A frame's own maps, in its own fit, reproduce its scan whatever the fit: colour c(x) lands at x. What
+the fits' errors spoil is the frames' agreement, which the network and the mean maps rely on:
+``--texture mean`` dresses each frame's avatar (its own displacement) in the κ-weighted mean texture of
+the bake's frames, so that the frames' misalignment shows as a blur.
 """
 
 import argparse
@@ -32,11 +38,21 @@ from avh.storage import read_result
 from avh.synthetic.oracle import TruthOracle
 
 
+def mean_texture(textures: list[np.ndarray], confidences: list[np.ndarray]) -> np.ndarray:
+    """(R, R, 3) the κ-weighted mean of the frames' textures (the plain mean where no frame has weight)."""
+    colour, weight = np.stack(textures), np.stack(confidences)[..., None]
+    total = weight.sum(0)
+    weighted = (weight * colour).sum(0) / np.maximum(total, 1e-12)
+    return np.where(total > 0, weighted, colour.mean(0)).astype(np.float32)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("bakes", type=Path, nargs="+")
     parser.add_argument("--cameras", type=int, default=8)
     parser.add_argument("--height", type=int, default=512)
+    parser.add_argument("--unlit", action="store_true", help="colour alone: no shading by the geometry")
+    parser.add_argument("--texture", choices=["own", "mean"], default="own")
     args = parser.parse_args()
     print("| bake | fits | frames | PSNR union (dB) | PSNR inside (dB) | SSIM | IoU | s per frame |")
     print("|---|---|---|---|---|---|---|---|")
@@ -50,24 +66,28 @@ def main() -> None:
         shape = fits.shape()
         layout = avatar_layout(body, result.config["resolution"])
         good = [f for f in result.frames if f not in result.failed]
+        maps = {f: read_maps(folder / "frames" / frame_name(f), layout.resolution) for f in good}
+        textures = {f: m["texture"].transpose(1, 2, 0).astype(np.float32) / 255 for f, m in maps.items()}
+        if args.texture == "mean":
+            mean = mean_texture([textures[f] for f in good], [maps[f]["confidence"][0] for f in good])
+            textures = dict.fromkeys(good, mean)
         start = time.perf_counter()
         sums = []
         for f in good:
             fit, true_fit = fits.fit(f), true_fits.fit(f)
             truth = oracle.surface(true_fit.pose)
             truth = dataclasses.replace(truth, vertices=fit.to_root(true_fit.to_world(truth.vertices)))
-            maps = read_maps(folder / "frames" / frame_name(f), layout.resolution)
-            texture = maps["texture"].transpose(1, 2, 0).astype(np.float32) / 255
             avatar = build_avatar(
                 body,
                 shape,
                 FrameFit(fit.pose, np.zeros(3, np.float32), np.zeros(3, np.float32)),
-                texture,
-                maps["displacement"].transpose(1, 2, 0),
+                textures[f],
+                maps[f]["displacement"].transpose(1, 2, 0),
                 layout,
             )
             rig = ring(truth, body.up_axis, args.cameras, args.height)
-            sums.append(tally(render_views(textured(avatar), rig), render_views(truth, rig)))
+            views = (render_views(surface, rig, lit=not args.unlit) for surface in (textured(avatar), truth))
+            sums.append(tally(*views))
         s = pooled(sums)
         seconds = (time.perf_counter() - start) / max(len(good), 1)
         print(

@@ -181,6 +181,18 @@ def test_bake_synthetic(bake_synthetic_run):
     assert (out / "true_cosine" / "metrics.json").is_file()
 
 
+def test_bake_images(bake_synthetic_run):
+    """The true fits' bake and the provided (perturbed) fits' against the truth, in image space."""
+    _, out = bake_synthetic_run
+    [rows] = tables(bench("bake_images.py", out / "true_uniform", out / "provided_uniform", "--height", 96))
+    true, provided = rows
+    assert (true["fits"], provided["fits"], true["frames"]) == ("true", "provided", "1")
+    assert number(true["IoU"]) > 0.9 and number(true["PSNR inside (dB)"]) > 15
+    assert number(true["IoU"]) > number(provided["IoU"])  # the provided pose is off
+    [[mean]] = tables(bench("bake_images.py", out / "true_uniform", "--height", 96, "--texture", "mean"))
+    assert mean["PSNR inside (dB)"] == true["PSNR inside (dB)"]  # one frame: its mean is itself
+
+
 def test_error_sources(tiny_capture, tmp_path):
     """Frame 0 at 32², the provided fits standing in for refined ones: five bakes, one row each."""
     capture = tiny_capture[0]

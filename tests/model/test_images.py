@@ -61,6 +61,20 @@ def test_a_shifted_texture_scores_lower_with_the_same_silhouettes():
     assert little.psnr_inside_db == pytest.approx(little.psnr_db)  # one silhouette: the same pixels
 
 
+def test_unlit_views_show_the_colour_alone():
+    sphere = textured(checked_sphere())
+    rig = ring(sphere, "z", 2, 64)
+    (lit, mask), (unlit, same) = render_views(sphere, rig), render_views(sphere, rig, lit=False)
+    assert np.array_equal(mask, same) and mask.any()
+    a, b = np.array([200, 60, 40]) / 255, np.array([30, 90, 180]) / 255
+    on = unlit[mask]
+    t = np.clip((on - b) @ (a - b) / ((a - b) @ (a - b)), 0, 1)
+    assert np.abs(on - (b + t[:, None] * (a - b))).max() < 0.01  # the two colours blended, unshaded
+    shade = lit[mask] / on
+    assert np.allclose(shade, shade[:, :1], atol=0.01) and 0.24 < shade.min() and shade.max() <= 1 + 1e-6
+    assert shade.min() < 0.9  # the light at the camera darkens the sphere's outline
+
+
 def test_ssim_inside_a_box_is_the_whole_images():
     from skimage.metrics import structural_similarity
 

@@ -148,15 +148,20 @@ class Rig:
         return cls(list(cameras), np.concatenate([o for o, _ in rays]), np.concatenate([d for _, d in rays]))
 
 
-def render_views(surface: Surface, rig: Rig, background: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def render_views(
+    surface: Surface, rig: Rig, background: float = 1.0, lit: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """(K, H, W, 3) float32 images in [0, 1] of ``surface`` from the K cameras of ``rig``, shaded as
-    :func:`render` shades, ``background`` where no ray hits; and (K, H, W) bool silhouettes."""
+    :func:`render` shades (``lit``; else its colour alone), ``background`` where no ray hits; and
+    (K, H, W) bool silhouettes."""
     hits = RayEngine(surface.vertices, surface.faces).cast(rig.origins, rig.dirs)
     hit = hits.hit
     face, bary = hits.face[hit], hits.bary[hit]
-    shade = _headlight(surface.vertices, surface.faces, face, bary, rig.dirs[hit])
+    colour = surface.colour(face, bary)
+    if lit:
+        colour = colour * _headlight(surface.vertices, surface.faces, face, bary, rig.dirs[hit])[:, None]
     images = np.full((len(rig.dirs), 3), background, np.float32)
-    images[hit] = np.clip(surface.colour(face, bary) * shade[:, None], 0, 1)
+    images[hit] = np.clip(colour, 0, 1)
     shape = (len(rig.cameras), rig.cameras[0].height, rig.cameras[0].width)
     return images.reshape(*shape, 3), hit.reshape(shape)
 
