@@ -315,3 +315,25 @@ def test_uv_obj_must_match_the_model(tmp_path, files):
         broken.write_text("\n".join([*lines[:first_face], bad, *lines[first_face + 1 :]]))
         with pytest.raises(AvhError, match=message):
             SMPLBody(files.npz, broken)
+
+
+def test_pose_jacobian_is_the_forward_pass_derivative(files):
+    """Skinning and pose blend shapes: the exact Jacobian against central differences (float64)."""
+    body64 = SMPLBody(files.pkl, files.uv_obj, dtype=torch.float64)
+    pose = _random_pose(np.random.default_rng(4), 1)[0].double()
+    betas = torch.linspace(-1, 1, body64.shape_dim, dtype=torch.float64)
+    vertices, jacobian = body64.pose_jacobian(pose, betas)
+    assert jacobian.shape == (body64.n_vertices, 3, 69)
+    eps = 1e-6
+    values = pose.reshape(-1).repeat(2 * 69, 1)
+    values[0::2] += eps * torch.eye(69, dtype=torch.float64)
+    values[1::2] -= eps * torch.eye(69, dtype=torch.float64)
+    posed = body64.forward(values.reshape(-1, 23, 3), betas).vertices
+    central = ((posed[0::2] - posed[1::2]) / (2 * eps)).permute(1, 2, 0)
+    assert torch.allclose(vertices, body64.forward(pose[None], betas).vertices[0], atol=1e-12)
+    assert (jacobian - central).abs().max() < 1e-7 and central.abs().max() > 0.1
+    without_blend = SMPLBody(files.pkl, files.uv_obj, dtype=torch.float64)
+    without_blend._posedirs = torch.zeros_like(without_blend._posedirs)
+    assert (without_blend.pose_jacobian(pose, betas)[1] - jacobian).abs().max() > 1e-4  # blend shapes count
+    with pytest.raises(AvhError, match="pose must have shape"):
+        body64.pose_jacobian(pose[:5], betas)

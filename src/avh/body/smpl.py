@@ -115,6 +115,7 @@ class SMPLBody:
         # Joints are regressed from the shaped rest mesh, so regress the template and the shape basis once.
         self._j_template = torch.as_tensor(j_regressor @ arrays["v_template"], dtype=dtype)
         self._j_shapedirs = torch.as_tensor(np.einsum("jv,vcb->jcb", j_regressor, shapedirs), dtype=dtype)
+        self._rows: list[torch.Tensor] | None = None
 
     @property
     def pose_joints(self) -> list[str]:
@@ -152,23 +153,54 @@ class SMPLBody:
         pose_feature = (rotmats - eye).reshape(batch, N_POSE_FEATURES)
         v_posed = v_shaped + (pose_feature @ self._posedirs).reshape(batch, -1, 3)
 
-        # Kinematic chain: world rotation and position of each joint; the root stays at rest.
-        chain_rot = [eye.expand(batch, 3, 3)]
-        chain_pos = [rest_joints[:, 0]]
-        for joint in range(1, N_JOINTS):
-            parent = SMPL_PARENTS[joint]
-            bone = rest_joints[:, joint] - rest_joints[:, parent]
-            chain_pos.append(chain_pos[parent] + torch.einsum("bij,bj->bi", chain_rot[parent], bone))
-            chain_rot.append(chain_rot[parent] @ rotmats[:, joint - 1])
-        joint_rot = torch.stack(chain_rot, dim=1)  # (B, 24, 3, 3)
-        joint_pos = torch.stack(chain_pos, dim=1)  # (B, 24, 3)
-        # Skinning transforms map rest positions to posed ones: p -> R p + (x - R j).
-        skin_trans = joint_pos - torch.einsum("bjik,bjk->bji", joint_rot, rest_joints)
+        joint_rot, joint_pos, skin_trans = _chain(rotmats, rest_joints)
         vert_rot = torch.einsum("vj,bjik->bvik", self._weights, joint_rot)
         vert_trans = torch.einsum("vj,bji->bvi", self._weights, skin_trans)
         vertices = torch.einsum("bvik,bvk->bvi", vert_rot, v_posed) + vert_trans
         world_vertices = apply_global(vertices, rot, trans, scale)
         return BodyOutput(vertices=world_vertices, joints=apply_global(joint_pos, rot, trans, scale))
+
+    def pose_jacobian(
+        self, pose: torch.Tensor, shape: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Root-frame vertices (V, 3) of ``forward(pose, shape)`` for one (23, 3) pose, and their exact
+        Jacobian (V, 3, 69) with respect to the pose's axis-angle values: the kinematic chain
+        differentiated in forward mode, the skinning and the pose blend shapes (each joint's 9 features
+        depend on its own rotation only) by the chain rule, instead of posing the mesh once per value."""
+        values = torch.as_tensor(pose, dtype=self.dtype).reshape(-1)
+        if values.numel() != 3 * (N_JOINTS - 1):
+            raise AvhError(f"SMPL pose must have shape ({N_JOINTS - 1}, 3), got {tuple(pose.shape)}")
+        betas = self._batched_betas(shape, 1)
+        v_shaped = self._v_template + torch.einsum("vcb,b->vc", self._shapedirs, betas[0])
+        rest_joints = self._rest_joints(betas)
+
+        def kinematics(flat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+            rotmats = roma.rotvec_to_rotmat(flat.reshape(1, -1, 3))
+            joint_rot, _, skin_trans = _chain(rotmats, rest_joints)
+            return joint_rot[0], skin_trans[0], rotmats[0]
+
+        rot, trans, rotmats = kinematics(values)
+        d_rot, d_trans, d_rotmats = torch.func.jacfwd(kinematics)(values)  # (24,3,3,P) (24,3,P) (23,3,3,P)
+        n, p = self.n_vertices, values.numel()
+        feature = (rotmats - torch.eye(3, dtype=self.dtype)).reshape(-1)
+        v_posed = v_shaped + (feature @ self._posedirs).reshape(n, 3)
+        # joint k's 9 features depend on its own 3 values only: one (9, 3) block per joint
+        blocks = torch.stack([d_rotmats[k].reshape(9, p)[:, 3 * k : 3 * k + 3] for k in range(N_JOINTS - 1)])
+        d_posed = torch.einsum("kmx,kmc->xkc", self._posedirs.reshape(N_JOINTS - 1, 9, -1), blocks)
+        vert_rot = (self._weights @ rot.reshape(N_JOINTS, 9)).reshape(n, 3, 3)
+        vertices = torch.einsum("vik,vk->vi", vert_rot, v_posed) + self._weights @ trans
+        jacobian = torch.einsum("vik,vkp->vip", vert_rot, d_posed.reshape(n, 3, p))
+        for joint, rows in enumerate(self._joint_rows()):  # the skinning's part, joint by joint
+            if len(rows):
+                moved = torch.einsum("ikp,vk->vip", d_rot[joint], v_posed[rows]) + d_trans[joint]
+                jacobian[rows] += self._weights[rows, joint, None, None] * moved
+        return vertices, jacobian
+
+    def _joint_rows(self) -> list[torch.Tensor]:
+        """Each joint's skinned vertices (nonzero weight), found once."""
+        if self._rows is None:
+            self._rows = [torch.nonzero(self._weights[:, j]).squeeze(1) for j in range(N_JOINTS)]
+        return self._rows
 
     def origin_translation(
         self, betas: torch.Tensor | None, root_orient: torch.Tensor, trans: torch.Tensor
@@ -203,6 +235,25 @@ class SMPLBody:
     def _rest_joints(self, betas: torch.Tensor) -> torch.Tensor:
         """(B, 24, 3) joints of the shaped rest mesh."""
         return self._j_template + torch.einsum("jcb,nb->njc", self._j_shapedirs, betas)
+
+
+def _chain(
+    rotmats: torch.Tensor, rest_joints: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The kinematic chain of (B, 23, 3, 3) joint rotations on (B, 24, 3) rest joints: each joint's world
+    rotation (B, 24, 3, 3) and position (B, 24, 3), the root at rest, and the skinning translations
+    (B, 24, 3) that, with those rotations, map rest positions to posed ones: p → R p + (x − R j)."""
+    batch = rotmats.shape[0]
+    chain_rot = [torch.eye(3, dtype=rotmats.dtype).expand(batch, 3, 3)]
+    chain_pos = [rest_joints[:, 0]]
+    for joint in range(1, N_JOINTS):
+        parent = SMPL_PARENTS[joint]
+        bone = rest_joints[:, joint] - rest_joints[:, parent]
+        chain_pos.append(chain_pos[parent] + torch.einsum("bij,bj->bi", chain_rot[parent], bone))
+        chain_rot.append(chain_rot[parent] @ rotmats[:, joint - 1])
+    joint_rot = torch.stack(chain_rot, dim=1)
+    joint_pos = torch.stack(chain_pos, dim=1)
+    return joint_rot, joint_pos, joint_pos - torch.einsum("bjik,bjk->bji", joint_rot, rest_joints)
 
 
 def _resolve(path: str | os.PathLike | None, env: str, what: str, option: str) -> Path:
