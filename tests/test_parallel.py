@@ -45,17 +45,14 @@ def test_a_session_keeps_the_local_workers_of_one_initializer_for_every_map():
         first = dict(map_frames(_work, range(4), config, _init, (100,)))
         again = dict(map_frames(_work, range(4), config, _init, (100,)))
         other = dict(map_frames(_work, range(4), config, _init, (200,)))
-    assert {r[0] for r in again.values()} == {100, 101, 102, 103} and {r[0] for r in other.values()} == {
-        200,
-        201,
-        202,
-        203,
-    }
+        assert len(parallel._local_pools[repr(config)]) == 1  # the first pool was shut down for it
+    assert {r[0] for r in again.values()} == {100, 101, 102, 103}
+    assert {r[0] for r in other.values()} == {200, 201, 202, 203}
     workers = {r[1] for r in first.values()}
     assert {r[1] for r in again.values()} <= workers  # the same processes, initialised once
     assert {r[2] for r in again.values()} == {1}
     assert not {r[1] for r in other.values()} & workers  # other arguments: workers of their own
-    assert not parallel._local_pools  # the session shut its pools down
+    assert not parallel._local_pools  # the session shut its pool down
     outside = dict(map_frames(_work, range(4), config, _init, (100,)))
     assert not {r[1] for r in outside.values()} & workers
 

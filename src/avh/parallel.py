@@ -156,7 +156,10 @@ def _map_local(
                 initializer=_init_local,
                 initargs=(initializer, initargs),
             )
-            if pools is not None:
+            if pools is not None:  # one kept pool at a time: the workers of a stage's last initializer
+                for other in pools.values():
+                    other.shutdown()
+                pools.clear()
                 pools[key] = pool
         finished = False
         try:
@@ -218,16 +221,17 @@ def single_threaded() -> None:
 _clients: dict[str, Any] = {}
 """The Dask clients that :func:`session` keeps open, by the executor they serve."""
 _local_pools: dict[str, dict[str, ProcessPoolExecutor]] = {}
-"""The local worker pools that :func:`session` keeps, by the executor they serve, then by the digest of
-their initializer and its arguments."""
+"""The local worker pool that :func:`session` keeps, by the executor it serves, then by the digest of its
+initializer and their arguments (one at a time: a map with other ones shuts it down, so that a stage
+never holds two sets of workers)."""
 
 
 @contextlib.contextmanager
 def session(config: ExecutorConfig) -> Iterator[None]:
     """Keep ``config``'s workers inside the block, for a stage that maps frames several times (bake on
-    demand, the alignment's rounds): its Dask client (and the cluster of ``cluster``), or its local
-    worker pools, one per initializer and arguments, so that a worker starts and builds what frames
-    share once, not once per map."""
+    demand, the alignment's rounds): its Dask client (and the cluster of ``cluster``), or its pool of
+    local workers for the initializer and arguments of its last map, so that consecutive maps with the
+    same ones start their workers and build what frames share once."""
     name = repr(config)
     if name in _clients or name in _local_pools or config.serial:
         yield
