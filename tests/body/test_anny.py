@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import roma
 import torch
+from differences import central_pose_jacobian
 
 from avh.body import BodyModel
 from avh.body.anny import cache_dir
@@ -123,12 +124,7 @@ def test_pose_jacobian_is_the_skinnings_derivative(anny_body):
     shape = torch.linspace(0.3, 0.7, body64.shape_dim, dtype=torch.float64)
     vertices, jacobian = body64.pose_jacobian(pose, shape)
     assert jacobian.shape == (body64.n_vertices, 3, 69)
-    eps = 1e-6
-    values = pose.reshape(-1).repeat(2 * 69, 1)
-    values[0::2] += eps * torch.eye(69, dtype=torch.float64)
-    values[1::2] -= eps * torch.eye(69, dtype=torch.float64)
-    posed = body64.forward(values.reshape(-1, 23, 3), shape).vertices
-    central = ((posed[0::2] - posed[1::2]) / (2 * eps)).permute(1, 2, 0)
+    central = central_pose_jacobian(body64, pose, shape)
     assert torch.allclose(vertices, body64.forward(pose[None], shape).vertices[0], atol=1e-10)
     assert (jacobian - central).abs().max() < 1e-6
     assert central.abs().max() > 0.5  # the test has something to compare

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import roma
 import torch
+from differences import central_pose_jacobian
 from synthetic_smpl import (
     N_BETAS,
     PARENTS,
@@ -324,12 +325,7 @@ def test_pose_jacobian_is_the_forward_pass_derivative(files):
     betas = torch.linspace(-1, 1, body64.shape_dim, dtype=torch.float64)
     vertices, jacobian = body64.pose_jacobian(pose, betas)
     assert jacobian.shape == (body64.n_vertices, 3, 69)
-    eps = 1e-6
-    values = pose.reshape(-1).repeat(2 * 69, 1)
-    values[0::2] += eps * torch.eye(69, dtype=torch.float64)
-    values[1::2] -= eps * torch.eye(69, dtype=torch.float64)
-    posed = body64.forward(values.reshape(-1, 23, 3), betas).vertices
-    central = ((posed[0::2] - posed[1::2]) / (2 * eps)).permute(1, 2, 0)
+    central = central_pose_jacobian(body64, pose, betas)
     assert torch.allclose(vertices, body64.forward(pose[None], betas).vertices[0], atol=1e-12)
     assert (jacobian - central).abs().max() < 1e-7 and central.abs().max() > 0.1
     without_blend = SMPLBody(files.pkl, files.uv_obj, dtype=torch.float64)
