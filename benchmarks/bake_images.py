@@ -27,7 +27,6 @@ import numpy as np
 
 from avh.bake.maps import read_maps
 from avh.bake.stage import BakeResult
-from avh.body import load_body
 from avh.body.avatar_mesh import avatar_layout, build_avatar
 from avh.body.fit import FrameFit
 from avh.capture.fits import fit_source
@@ -60,8 +59,10 @@ def main() -> None:
     for folder in args.bakes:
         result = read_result(folder / "bake.json", BakeResult)
         capture = read_capture(result.capture)
-        oracle = oracles.setdefault(result.capture, TruthOracle(capture))
-        body = load_body(capture.body_model)
+        if result.capture not in oracles:  # one generator (and body model) per capture
+            oracles[result.capture] = TruthOracle(capture)
+        oracle = oracles[result.capture]
+        body = oracle.body
         fits, true_fits = fit_source(capture.root, result.fits), fit_source(capture.root, "true")
         shape = fits.shape()
         layout = avatar_layout(body, result.config["resolution"])
