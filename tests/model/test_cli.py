@@ -2,16 +2,31 @@ import json
 import sys
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
+from avh.body import load_body
 from avh.cli import app, main
 from avh.model.data import smooth_splits, write_dataset
+from avh.model.locality import pose_mask
+from avh.model.network import feature_mask
+from avh.model.train import load_model
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("ds")
     write_dataset(root, smooth_splits(8, 2, resolution=16, n_joints=3))
+    return root
+
+
+@pytest.fixture(scope="module")
+def anny_dataset(tmp_path_factory):
+    """Maps of anny's 23 pose joints, whose index names the body (as a baked dataset's does)."""
+    root = tmp_path_factory.mktemp("anny_ds")
+    write_dataset(root, smooth_splits(4, 2, resolution=16, n_joints=23))
+    index = json.loads((root / "dataset.json").read_text())
+    (root / "dataset.json").write_text(json.dumps(index | {"body_model": "anny"}))
     return root
 
 
@@ -46,3 +61,16 @@ def test_bad_dataset_is_one_line_error(tmp_path, monkeypatch, capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("avh: error:") and "dataset.json: file not found" in err and "\n" not in err
+
+
+def test_train_with_local_pose_conditioning(tmp_path, anny_dataset, dataset):
+    sizes = ("--fc", 4, "--latent", 16, "--resolution", 8, "--device", "cpu", "--no-compile", "--epochs", 1)
+    run = tmp_path / "run"
+    _avh("train", anny_dataset, "--out", run, "--pose", "local", "--pose-rings", 1, *sizes)
+    model = load_model(run / "best.pt")
+    expected = feature_mask(torch.from_numpy(pose_mask(load_body("anny"), 4, 1)))
+    assert model.pose == "local" and torch.equal(model.pose_features, expected)
+    assert 0 < expected.mean() < 1
+    args = ["train", dataset, "--out", tmp_path / "bad", "--pose", "local", *sizes]
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exit_code == 2 and "dataset.json: names no body model" in result.output

@@ -8,10 +8,12 @@ from avh.model.export import export_onnx
 from avh.model.network import AVHNet
 
 
-@pytest.mark.parametrize("base", ["constant", "mean"])
-def test_onnx_matches_torch(tmp_path, base):
+@pytest.mark.parametrize(("base", "pose"), [("constant", "global"), ("mean", "global"), ("mean", "local")])
+def test_onnx_matches_torch(tmp_path, base, pose):
     torch.manual_seed(0)
-    model = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16, base=base)
+    model = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16, base=base, pose=pose)
+    if pose == "local":
+        model.set_pose_mask((torch.rand(16, 3) > 0.5).float())
     if base == "mean":
         model.set_base(torch.rand(3, 16, 16), torch.randn(3, 16, 16) * 0.01, torch.rand(1, 16, 16) > 0.3)
         for decoder in (model.texture, model.displacement):  # non-zero offsets

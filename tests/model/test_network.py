@@ -85,3 +85,25 @@ def test_a_mean_base_network_offsets_its_base_where_it_was_observed():
     out_texture, out_displacement = model(torch.randn(1, 2, 3))
     torch.testing.assert_close(out_texture[0], torch.where(observed, (texture + 0.5).clamp(max=1), texture))
     torch.testing.assert_close(out_displacement[0], torch.where(observed, displacement - 0.05, displacement))
+
+
+def test_a_local_pose_cell_sees_only_its_joints():
+    torch.manual_seed(0)
+    model = AVHNet(n_joints=3, fc=2, latent=8, resolution=8, hidden=8, pose="local")
+    plain = AVHNet(n_joints=3, fc=2, latent=8, resolution=8, hidden=8)
+    assert count_parameters(model) == count_parameters(plain)
+    mask = torch.tensor([[1.0, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]])  # cells row-major
+    model.set_pose_mask(mask)
+    pose = torch.randn(2, 3, 3)
+    moved = pose.clone()
+    moved[:, 2] += 0.5  # only joint 2 moves: cells 0 and 1 must not see it, cells 2 and 3 must
+    before, after = model.cuboid(pose).flatten(2), model.cuboid(moved).flatten(2)
+    torch.testing.assert_close(before[..., :2], after[..., :2], rtol=0, atol=0)
+    assert (before[..., 2:] - after[..., 2:]).abs().amax(dim=(0, 1)).min() > 1e-4
+    # a cell that sees every joint is the global network's cell
+    plain.load_state_dict({k: v for k, v in model.state_dict().items() if k != "pose_features"})
+    torch.testing.assert_close(model.cuboid(pose)[..., 1, 1], plain.cuboid(pose)[..., 1, 1])
+    with pytest.raises(AvhError, match="expected"):
+        model.set_pose_mask(torch.ones(3, 3))
+    with pytest.raises(AvhError, match="pose='local'"):
+        plain.set_pose_mask(mask)

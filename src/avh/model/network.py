@@ -1,5 +1,7 @@
 """The pose-to-maps network: sin/cos pose encoding, MLP, a learned feature cuboid gated by the latent
 pose, and two convolutional decoders (texture, displacement) that upsample it to the map resolution.
+Beyond the paper, ``pose="local"`` gives each cell of the cuboid its own latent code, from the joints near
+its part of the body only (:mod:`avh.model.locality`); the parameters are the same.
 
 The reading of the paper that reproduces every parameter count of its Table 1 (docs/design.md §3):
 ``z = MLP(sin θ, cos θ)``; cuboid ``z[:, :, None, None] · F`` with F learned, (latent, fc, fc); each decoder
@@ -24,8 +26,10 @@ DISPLACEMENT_RANGE = 0.05
 
 Upsample = Literal["transpose", "bilinear"]
 Base = Literal["constant", "mean"]
+PoseConditioning = Literal["global", "local"]
 UPSAMPLE: tuple[Upsample, ...] = ("transpose", "bilinear")
 BASES: tuple[Base, ...] = ("constant", "mean")
+POSE_CONDITIONING: tuple[PoseConditioning, ...] = ("global", "local")
 
 
 @dataclass
@@ -48,12 +52,19 @@ class ModelConfig:
     """What the decoders' outputs are offsets from: 'constant' (the paper: mid-grey texture, zero
     displacement) or 'mean' (the training frames' mean maps, stored in the model as constants; texels
     that no training frame saw keep the mean)."""
+    pose: PoseConditioning = "global"
+    """'global' (the paper: one latent code from the whole pose for every cell of the cuboid) or 'local'
+    (each cell's code sees only the joints near the bones that skin it, :mod:`avh.model.locality`)."""
+    pose_rings: int = 2
+    """With pose 'local': how many edges of the kinematic tree a cell's joints reach from its bones."""
 
     def __post_init__(self) -> None:
         checks.at_least(self, 1, "fc", "latent", "hidden", "n_joints")
         checks.at_least(self, 2, "resolution")
+        checks.at_least(self, 0, "pose_rings")
         checks.one_of(self, "upsample", UPSAMPLE)
         checks.one_of(self, "base", BASES)
+        checks.one_of(self, "pose", POSE_CONDITIONING)
 
     def check_sizes(self) -> int:
         """The decoders' upsampling stages (:func:`decoder_stages`): fc, latent and resolution checked
@@ -80,6 +91,12 @@ def encode_pose(pose: torch.Tensor) -> torch.Tensor:
     """(B, J, 3) axis-angle -> (B, 6J) features: sin of every angle value, then cos."""
     flat = pose.flatten(1)
     return torch.cat([torch.sin(flat), torch.cos(flat)], dim=1)
+
+
+def feature_mask(joint_mask: torch.Tensor) -> torch.Tensor:
+    """(C, J) per-joint mask -> (C, 6J) mask of :func:`encode_pose`'s features."""
+    per_value = joint_mask.repeat_interleave(3, dim=1)
+    return torch.cat([per_value, per_value], dim=1)
 
 
 def _conv_block(channels: int) -> list[nn.Module]:
@@ -117,6 +134,7 @@ class AVHNet(nn.Module):
     texture_base: torch.Tensor
     displacement_base: torch.Tensor
     observed: torch.Tensor
+    pose_features: torch.Tensor
 
     def __init__(
         self,
@@ -127,6 +145,7 @@ class AVHNet(nn.Module):
         hidden: int = 256,
         upsample: Upsample = "transpose",
         base: Base = "constant",
+        pose: PoseConditioning = "global",
     ) -> None:
         super().__init__()
         stages = decoder_stages(fc, latent, resolution)
@@ -134,6 +153,8 @@ class AVHNet(nn.Module):
             raise AvhError(f"upsample must be 'transpose' or 'bilinear', got {upsample!r}")
         if base not in BASES:
             raise AvhError(f"base must be 'constant' or 'mean', got {base!r}")
+        if pose not in POSE_CONDITIONING:
+            raise AvhError(f"pose must be 'global' or 'local', got {pose!r}")
         self.n_joints, self.fc, self.latent, self.resolution = n_joints, fc, latent, resolution
         self.mlp = nn.Sequential(
             nn.Linear(6 * n_joints, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent)
@@ -151,6 +172,9 @@ class AVHNet(nn.Module):
                 assert isinstance(last, nn.Conv2d) and last.bias is not None
                 nn.init.zeros_(last.weight)
                 nn.init.zeros_(last.bias)
+        self.pose = pose
+        if pose == "local":  # a buffer set once from the body model (set_pose_mask); all joints until then
+            self.register_buffer("pose_features", torch.ones(fc * fc, 6 * n_joints))
 
     @classmethod
     def from_config(cls, config: ModelConfig) -> AVHNet:
@@ -162,6 +186,7 @@ class AVHNet(nn.Module):
             config.hidden,
             config.upsample,
             config.base,
+            config.pose,
         )
 
     def set_base(self, texture: torch.Tensor, displacement: torch.Tensor, observed: torch.Tensor) -> None:
@@ -174,9 +199,27 @@ class AVHNet(nn.Module):
         self.displacement_base.copy_(displacement)
         self.observed.copy_(observed)
 
+    def set_pose_mask(self, joint_mask: torch.Tensor) -> None:
+        """Set which joints each cuboid cell of a ``pose="local"`` network sees: (fc·fc, n_joints), 1 where
+        the cell (row-major) listens to the joint (:func:`avh.model.locality.pose_mask`)."""
+        if self.pose != "local":
+            raise AvhError("only a network with pose='local' has a pose mask")
+        expected = (self.fc * self.fc, self.n_joints)
+        if tuple(joint_mask.shape) != expected:
+            raise AvhError(f"pose mask has shape {tuple(joint_mask.shape)}, expected {expected}")
+        self.pose_features.copy_(feature_mask(joint_mask))
+
+    def cuboid(self, pose: torch.Tensor) -> torch.Tensor:
+        """The feature cuboid (B, latent, fc, fc) that both decoders start from."""
+        features = encode_pose(pose)
+        if self.pose == "global":
+            return self.mlp(features)[:, :, None, None] * self.features
+        # one code per cell, from the joints it sees: (B, C, 6J) -> (B, C, latent) -> (B, latent, fc, fc)
+        z = self.mlp(features[:, None, :] * self.pose_features)
+        return z.transpose(1, 2).reshape(-1, self.latent, self.fc, self.fc) * self.features
+
     def forward(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        z = self.mlp(encode_pose(pose))
-        cuboid = z[:, :, None, None] * self.features
+        cuboid = self.cuboid(pose)
         texture, displacement = self.texture(cuboid), self.displacement(cuboid) * DISPLACEMENT_RANGE
         if self.base == "constant":
             return (texture + 1) * 0.5, displacement

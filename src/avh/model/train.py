@@ -34,6 +34,7 @@ from torch import nn
 from torch.utils.data import BatchSampler, DataLoader, DistributedSampler
 
 from avh import checks
+from avh.body import load_body
 from avh.dataset.index import INDEX, read_index
 from avh.errors import AvhError, OptionError
 from avh.model.data import (
@@ -46,6 +47,7 @@ from avh.model.data import (
     open_frames,
 )
 from avh.model.distributed import on_main_first, resolve_device, setup, synchronise_batch_norm, teardown
+from avh.model.locality import pose_mask
 from avh.model.losses import avh_loss
 from avh.model.network import AVHNet, ModelConfig
 from avh.resume import files_digest, open_stage
@@ -187,14 +189,20 @@ def _open_session(
     proc: Any,
     rt: Runtime,
     last: Path | None,
+    pose_mask: torch.Tensor | None,
 ) -> _Session:
-    """The model, its optimiser and schedule, started afresh or (``last``: a checkpoint) resumed."""
+    """The model, its optimiser and schedule, started afresh or (``last``: a checkpoint) resumed;
+    ``pose_mask``: a ``pose="local"`` network's (:meth:`AVHNet.set_pose_mask`)."""
     if proc.device.type == "cuda":
         torch.backends.cudnn.benchmark = True  # fixed shapes: pick the fastest convolution algorithms once
     torch.manual_seed(config.seed)
     net = AVHNet.from_config(model_config).to(proc.device)
     if model_config.base == "mean":
         net.set_base(*(maps.to(proc.device) for maps in average_maps(train_data)))
+    if model_config.pose == "local":
+        if pose_mask is None:
+            raise AvhError("a network with local pose conditioning needs its pose mask (from the body model)")
+        net.set_pose_mask(pose_mask.to(proc.device))
     model: nn.Module = net
     if proc.world > 1:  # before the optimizer: the synchronised layers have new parameter objects
         model = synchronise_batch_norm(model, proc.device)
@@ -252,11 +260,13 @@ def train(
     resume: bool = False,
     dataset_path: str | None = None,
     force: bool = False,
+    pose_mask: torch.Tensor | None = None,
 ) -> TrainResult:
     """Train an :class:`AVHNet` on ``train_data``, validating on ``val_data`` every epoch, into ``out``:
     afresh (a folder holding a run with other settings is refused unless ``force``: it starts over), or,
     with ``resume``, from the run's last checkpoint. Training stops at an epoch whose loss is not
-    finite."""
+    finite. ``pose_mask``: which joints each cuboid cell sees, for ``pose="local"``
+    (:func:`avh.model.locality.pose_mask`)."""
     out = Path(out)
     proc = setup(config.device)
     if config.batch_size % proc.world:
@@ -277,9 +287,8 @@ def train(
         if proc.main:
             record = {"model": dataclasses.asdict(model_config), "train": dataclasses.asdict(config)}
             write_json(out / "config.json", record | {"dataset": dataset_path})
-        return _train(
-            train_data, val_data, model_config, config, out, proc, last_path if resume else None, stack
-        )
+        last = last_path if resume else None
+        return _train(train_data, val_data, model_config, config, out, proc, last, stack, pose_mask)
 
 
 def _train(
@@ -291,12 +300,13 @@ def _train(
     proc: Any,
     last_path: Path | None,
     stack: contextlib.ExitStack,
+    pose_mask: torch.Tensor | None,
 ) -> TrainResult:
     """The epochs of :func:`train` (``last_path``: the checkpoint to resume from); ``stack`` closes what
     they open."""
     rt = runtime(config, proc.device)
     last = out / "checkpoints" / "last.pt"
-    session = _open_session(train_data, model_config, config, proc, rt, last_path)
+    session = _open_session(train_data, model_config, config, proc, rt, last_path, pose_mask)
     state = session.state
     n_train, n_val = len(train_data), len(val_data)
     sampler: DistributedSampler[int] = DistributedSampler(
@@ -374,9 +384,24 @@ def run(config: TrainStageConfig) -> TrainResult:
         for data in (train_data, val_data):
             data.check()
     model_config = dataclasses.replace(model_config, n_joints=train_data.n_joints)
+    mask = dataset_pose_mask(config.dataset, model_config) if model_config.pose == "local" else None
     dataset = str(Path(config.dataset).resolve())
     out, resume, force = config.out, config.resume, config.force
-    return train(train_data, val_data, model_config, config.train, out, resume, dataset, force)
+    return train(train_data, val_data, model_config, config.train, out, resume, dataset, force, mask)
+
+
+def dataset_pose_mask(dataset: str | os.PathLike, model_config: ModelConfig) -> torch.Tensor:
+    """The pose mask of a ``pose="local"`` network on ``dataset``, from the body model its index names."""
+    path = Path(dataset) / INDEX
+    index = read_index(dataset)
+    if index.body_model is None:
+        raise AvhError(f"{path}: names no body model, which local pose conditioning (--pose local) needs")
+    body = load_body(index.body_model)
+    if len(body.pose_joints) != model_config.n_joints:
+        raise AvhError(
+            f"{path}: {model_config.n_joints} joints per pose, the {body.name} body {len(body.pose_joints)}"
+        )
+    return torch.from_numpy(pose_mask(body, model_config.fc, model_config.pose_rings))
 
 
 def run_dataset(run: str | os.PathLike) -> Path:
