@@ -210,6 +210,23 @@ def test_align_bench(tiny_capture, tmp_path):
     assert all((tmp_path / f"aligned_fits{k}" / "align.json").is_file() for k in (0, 1))
 
 
+def test_local_reach(tiny_capture, tmp_path):
+    """Training on the tiny capture's first two frames: all of its novel poses lie beyond their reach."""
+    from avh.dataset.index import DatasetIndex, Split, write_index
+    from avh.model.truth import true_poses
+
+    capture = tiny_capture[0]
+    poses = true_poses(read_capture(capture))
+    split = {
+        name: Split(frames, np.stack([poses[f] for f in frames]))
+        for name, frames in (("t", [0, 1]), ("v", [2]))
+    }
+    write_index(tmp_path, DatasetIndex(16, 23, split["t"], split["v"]))
+    out = bench("local_reach.py", "--capture", capture, "--dataset", tmp_path, "--poses", 4)
+    assert re.search(r"^4 novel poses, 4 beyond the reach", out, re.M), out
+    assert re.search(r"^poses beyond the reach: \d+% of", out, re.M) and "per group: thigh_l" in out, out
+
+
 def test_fit_synthetic(tiny_capture, bake_synthetic_run, tmp_path):
     """One good and one broken frame, one round of 5 iterations; the provided fits' bake of frame 0 is
     bake_synthetic's, the true fits' is baked."""

@@ -27,7 +27,7 @@ TINY_PRESET = {
     "bake": {"resolution": 32},
     "fit": {"shape_frames": 3, "rounds": 2},
     "select": {"train": 4, "val": 2, "gap": 1},
-    "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32, "base": "mean"},
+    "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32, "base": "mean", "pose": "local"},
     "train": {"epochs": 2, "batch_size": 4, "progress": False, "tensorboard": False},
     "evaluate": {"image_poses": 2, "image_cameras": 2, "image_size": 32},
 }
@@ -92,6 +92,7 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert (clip["fps"], clip["frames"], len(clip["pose"][0])) == (25, 40, 23)  # the capture's fits
     model = onnx.load(str(tmp_path / "avatar" / "avatar.onnx"))
     assert model.opset_import[0].version == 15
+    assert "MatMul" in {node.op_type for node in model.graph.node}  # the local pose code's per-cell MLP
     for name in ("selected_poses.png", "selection_coverage.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 1000
     animation, train_frames = summary["animation"], dataset_frames(tmp_path, "train")

@@ -4,7 +4,9 @@ Each stage keeps its config dataclass beside its code (fields with docstrings, d
 values); a preset overrides some fields per stage. ``paper`` is the paper's setting (1024² maps,
 fc 32, latent 1024, 500 epochs); ``cpu`` trades resolution, network size and epochs so that the whole
 pipeline runs in minutes on two CPU cores; its network predicts offsets from the training frames' mean
-maps (``base="mean"``), which at this size is worth ~9 dB on held-out frames (benchmarks/RESULTS.md).
+maps (``base="mean"``), which at this size is worth ~9 dB on held-out frames, and codes the pose locally
+(``pose="local"``), which cuts its displacement error on new poses beyond the training poses' reach from
+2.70 to 2.48 mm at the same texture PSNR (benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     },
     "cpu": {
         "bake": {"resolution": 256},
-        "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256, "base": "mean"},
+        "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256, "base": "mean", "pose": "local"},
         "train": {"epochs": 150, "batch_size": 8, "lr": 0.00131, "gamma": 0.99},
         "select": {"train": 60, "val": 10, "gap": 3},
         "capture": {"frames": 300, "atlas_res": 1024, "triangles": 40_000},

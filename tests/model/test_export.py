@@ -4,7 +4,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from avh.model.export import export_onnx
+from avh.model.export import OPS, export_onnx
 from avh.model.network import AVHNet
 
 
@@ -26,7 +26,7 @@ def test_onnx_matches_torch(tmp_path, base, pose):
     assert [p.name for p in tmp_path.iterdir()] == ["m.onnx"]  # one file, no external data
     graph = onnx.load(str(tmp_path / "m.onnx"))
     assert graph.opset_import[0].version == 15
-    assert "BatchNormalization" not in {node.op_type for node in graph.graph.node}
+    assert {node.op_type for node in graph.graph.node} <= OPS  # batch norm folded, nothing else new
     pose = torch.randn(2, 3, 3)
     with torch.no_grad():
         texture, displacement = model(pose)

@@ -2,7 +2,8 @@
 
 The TorchScript exporter (``dynamo=False``) writes the weights inside the file and folds batch norm; the
 graph uses only Flatten, Sin, Cos, Concat, Gemm, Relu, Unsqueeze, Mul, Add, ConvTranspose, Conv and Tanh
-(plus Constant and Identity).
+(plus Constant and Identity); a ``base="mean"`` network adds Clip, a ``pose="local"`` one MatMul, Transpose
+and Reshape (:data:`OPS`).
 Inputs ``pose`` (B, J, 3) axis-angle; outputs ``texture`` (B, 3, R, R) in [0, 1] and ``displacement``
 (B, 3, R, R) in metres.
 """
@@ -22,6 +23,11 @@ from avh.storage import atomic_path, output_file
 
 OPSETS = (7, 20)
 """The opsets the export writes: Sin needs 7, torch's TorchScript exporter goes up to 20."""
+OPS = frozenset(
+    "Flatten Sin Cos Concat Gemm Relu Unsqueeze Mul Add ConvTranspose Conv Tanh Constant Identity Clip MatMul "
+    "Transpose Reshape".split()
+)
+"""Every ONNX operator an exported network may use (all of them in Unity Sentis and onnxruntime-web)."""
 
 
 def export_onnx(model: AVHNet, path: str | os.PathLike, opset: int = 15) -> None:

@@ -55,7 +55,7 @@ class ModelConfig:
     pose: PoseConditioning = "global"
     """'global' (the paper: one latent code from the whole pose for every cell of the cuboid) or 'local'
     (each cell's code sees only the joints near the bones that skin it, :mod:`avh.model.locality`)."""
-    pose_rings: int = 2
+    pose_rings: int = 3
     """With pose 'local': how many edges of the kinematic tree a cell's joints reach from its bones."""
 
     def __post_init__(self) -> None:
