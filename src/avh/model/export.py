@@ -24,8 +24,8 @@ from avh.storage import atomic_path, output_file
 OPSETS = (7, 20)
 """The opsets the export writes: Sin needs 7, torch's TorchScript exporter goes up to 20."""
 OPS = frozenset(
-    "Flatten Sin Cos Concat Gemm Relu Unsqueeze Mul Add ConvTranspose Conv Tanh Constant Identity Clip MatMul "
-    "Transpose Reshape".split()
+    "Flatten Sin Cos Concat Gemm Relu Unsqueeze Mul Add ConvTranspose Conv Tanh Constant Identity Clip "
+    "MatMul Transpose Reshape".split()
 )
 """Every ONNX operator an exported network may use (all of them in Unity Sentis and onnxruntime-web)."""
 
