@@ -359,9 +359,19 @@ def bake_cmd(
     typer.echo(
         f"{stage.out}: {len(result.frames)} frames, {len(result.failed)} failed, "
         f"mean confidence {result.mean_confidence or 0:.3f}"
+        + (
+            f", the frames' textures agree to {result.frame_agreement_db:.2f} dB"
+            if result.frame_agreement_db
+            else ""
+        )
     )
     if result.truth:
         typer.echo("against the ground truth: " + ", ".join(f"{k} {v:.3f}" for k, v in result.truth.items()))
+    if kept := result.truth_kept:
+        typer.echo(
+            f"over the frames the quality filter keeps: coverage {kept['coverage']:.1%}, texture PSNR "
+            f"{kept['psnr_confident_db']:.2f} dB, surface error {kept['surface_error_mean_mm']:.2f} mm"
+        )
 
 
 @app.command("select")

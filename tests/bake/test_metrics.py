@@ -3,7 +3,7 @@ the part every frame shares (analytic cases on a flat, UV-mapped square)."""
 
 import numpy as np
 
-from avh.bake.metrics import common_offset, error_split, frame_metrics, surface_frames
+from avh.bake.metrics import common_offset, error_split, frame_agreement, frame_metrics, surface_frames
 from avh.capture.truth import Truth
 from avh.geometry.uv import texel_map
 
@@ -67,3 +67,22 @@ def test_a_common_offset_is_told_from_each_frames_own():
     np.testing.assert_allclose(split["per_frame_normal_mm"], 0.0, atol=1e-6)
     assert common_offset(lambda: iter(maps[:1])) == {}  # one frame: nothing to tell apart
     assert np.isnan(error_split(np.full((R, R, 3), np.nan, np.float32), frames)["surface_error_normal_mm"])
+
+
+def test_frame_agreement_sees_each_frames_own_shift_and_not_a_common_one():
+    rng = np.random.default_rng(0)
+    y, x = np.mgrid[0:64, 0:64]
+    plaid = np.stack([(np.sin(x / 2.0) * np.cos(y / 3.0) + 1) * 120, x * 3.0, y * 3.0], axis=-1)
+    kappa = np.where((x > 4) & (x < 60), 0.9, 0.2)  # the frames see the middle only
+
+    def frames(shifts):
+        return lambda: ((np.roll(plaid, s, axis=1).astype(np.uint8), kappa) for s in shifts)
+
+    assert frame_agreement(frames([0, 0, 0])) > 100  # identical frames agree (to rounding)
+    common = frame_agreement(frames([2, 2, 2]))  # the same shift in every frame
+    own = frame_agreement(frames([0, 2, -1]))  # each frame shifted its own way
+    assert common > 100 and own is not None and own < 30
+    noisy = [np.clip(plaid + rng.normal(0, 2, plaid.shape), 0, 255).astype(np.uint8) for _ in range(3)]
+    noise = frame_agreement(lambda: ((t, kappa) for t in noisy))
+    assert own is not None and noise is not None and own < noise < 50  # noise costs less than a shift
+    assert frame_agreement(frames([0])) is None  # one frame has nothing to agree with

@@ -7,6 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
+from avh.bake.confidence import QUALITY_THRESHOLD
 from avh.bake.frame import BakeConfig
 from avh.bake.stage import BakeStageConfig, run
 from avh.capture.layout import read_capture
@@ -60,6 +61,36 @@ def test_ground_truth_metrics_with_the_true_fits(baked):
     assert overall["surface_error_tangential_mm"] < overall["surface_error_mean_mm"]
     assert {"surface_error_tangential_mm_arms", "surface_error_normal_mm_legs"} <= set(overall)
     assert 0 < overall["common_tangential_mm"] and 0 < overall["per_frame_normal_mm"]
+
+
+def test_the_figures_over_the_frames_the_quality_filter_keeps(baked):
+    capture, out, summary = baked
+    metrics = json.loads((out / "metrics.json").read_text())
+    broken = read_capture(capture).broken_frames
+    assert broken and not set(broken) & set(metrics["kept_frames"])  # the filter finds the broken frame
+    for f in metrics["kept_frames"]:
+        stats = json.loads((out / "frames" / f"{f:06d}" / "stats.json").read_text())
+        assert stats["mean_confidence"] >= QUALITY_THRESHOLD
+    kept = [metrics["frames"][str(f)]["coverage"] for f in metrics["kept_frames"]]
+    assert metrics["kept"]["coverage"] == pytest.approx(np.mean(kept))
+    assert (
+        metrics["kept"]["coverage"] > metrics["overall"]["coverage"] and summary.truth_kept == metrics["kept"]
+    )
+
+
+def test_the_frames_agree_better_with_the_true_fits(baked, tmp_path):
+    capture, out, _ = baked
+    frames = json.loads((out / "metrics.json").read_text())["kept_frames"][:3]
+    true, provided = (
+        run(
+            BakeStageConfig(
+                capture, tmp_path / fits, frames=frames, fits=fits, bake=BakeConfig(resolution=64)
+            )
+        )
+        for fits in ("true", "provided")
+    )
+    assert true.frame_agreement_db is not None and provided.frame_agreement_db is not None
+    assert true.frame_agreement_db > provided.frame_agreement_db + 1
 
 
 def test_provided_fits_carry_the_fitting_error(baked, tmp_path):

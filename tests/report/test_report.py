@@ -195,7 +195,8 @@ def test_the_bake_section_shows_the_figures_before_and_after_the_alignment(tmp_p
             "common_tangential_mm": 1.2,
             "per_frame_tangential_mm": mm / 3,
         }
-        return BakeResult(str(tmp_path), "anny", {}, "fits", [0, 1], {}, 0.8, 1.0, truth)
+        kept = truth | {"coverage": 0.76, "psnr_confident_db": psnr + 0.3}
+        return BakeResult(str(tmp_path), "anny", {}, "fits", [0, 1], {}, 0.8, 1.0, truth, kept, psnr + 3)
 
     split = Split([0], np.zeros((1, 23, 3), np.float32))
     index = DatasetIndex(32, 23, split, split)
@@ -205,3 +206,5 @@ def test_the_bake_section_shows_the_figures_before_and_after_the_alignment(tmp_p
     assert "before alignment" in both and "alignment)" in both
     assert both.index("25.90") < both.index("27.60")  # before, then aligned
     assert "1.79 / 3.58" in both and "1.20 / 0.48" in both
+    assert "kept frames" in both and "76.0%" in both and both.index("26.20") < both.index("27.90")
+    assert "agree to (PSNR, dB), before alignment</td><td>28.90" in both and "30.60" in both

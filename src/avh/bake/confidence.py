@@ -13,6 +13,9 @@ import numpy as np
 from avh.geometry.engine import RayEngine, hemisphere_visibility
 from avh.geometry.mesh import face_normals, interpolate
 
+QUALITY_THRESHOLD = 130 / 255
+"""Frames whose mean κ over valid texels is below this are broken (the paper's quality filter)."""
+
 
 def face_visibility(
     engine: RayEngine,

@@ -1,6 +1,7 @@
 """Bake quality against a synthetic capture's ground truth (texture PSNR, surface error, coverage), and
 where the surface error is: its normal and tangential parts per body region, and the part of it common
-to every frame (an offset of the texel's point that no frame's alignment sees)."""
+to every frame (an offset of the texel's point that no frame's alignment sees); on any capture, how well
+the frames' textures agree with each other (:func:`frame_agreement`)."""
 
 from __future__ import annotations
 
@@ -122,6 +123,31 @@ def common_offset(local_maps: Callable[[], Iterable[np.ndarray]]) -> dict[str, f
         n += int(use.sum())
     names = ("common_tangential_mm", "common_normal_mm", "per_frame_tangential_mm", "per_frame_normal_mm")
     return {name: float(value / max(n, 1)) for name, value in zip(names, sums, strict=True)}
+
+
+def frame_agreement(frames: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]]) -> float | None:
+    """How well the frames' textures agree, in dB: the mean over the frames of the PSNR of a frame's
+    texture against the κ-weighted mean of the other frames' textures, over its texels of κ ≥ 0.5 that
+    the others see with a summed κ ≥ 0.5. ``frames()`` yields each frame's (texture (R, R, 3) uint8,
+    κ (R, R)); it is called twice. A misalignment that differs from frame to frame lowers it, an offset
+    common to all frames does not, and it needs no ground truth. None with fewer than two frames."""
+    total: np.ndarray | None = None
+    weight: np.ndarray | None = None
+    for texture, kappa in frames():
+        k = np.asarray(kappa, np.float64)
+        total = (0.0 if total is None else total) + k[..., None] * texture
+        weight = (0.0 if weight is None else weight) + k
+    if total is None or weight is None:
+        return None
+    values = []
+    for texture, kappa in frames():
+        k = np.asarray(kappa, np.float64)
+        rest = weight - k
+        others = (total - k[..., None] * texture) / np.maximum(rest, 1e-12)[..., None]
+        use = (k >= CONFIDENT) & (rest >= CONFIDENT)
+        values.append(psnr(texture / 255.0, others / 255.0, use))
+    known = [v for v in values if not np.isnan(v)]  # inf: a frame the others reproduce exactly
+    return float(np.mean(known)) if len(values) >= 2 and known else None
 
 
 def frame_metrics(

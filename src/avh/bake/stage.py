@@ -2,7 +2,8 @@
 
 ```
 OUT/bake.json                 config, capture, fits, frames baked, failures, mean statistics
-OUT/metrics.json              against the ground truth, when the capture has it: per frame and overall
+OUT/metrics.json              against the ground truth, when the capture has it: per frame, overall, and
+                              over the frames the quality filter keeps ("kept")
 OUT/frames/NNNNNN/            the frame's maps (avh.bake.maps); stats.json last, {"ok": false,
                               "reason"} if the frame failed
 ```
@@ -33,9 +34,18 @@ import torch
 
 from avh import checks
 from avh.bake.align import AlignConfig
+from avh.bake.confidence import QUALITY_THRESHOLD
 from avh.bake.frame import BakeConfig, BakeError, BakeLayout, bake_frame, prepare_layout
-from avh.bake.maps import STATS, frame_dir, read_truth_error, remove_maps, write_frame, write_truth_error
-from avh.bake.metrics import common_offset, frame_metrics, summarize, surface_frames
+from avh.bake.maps import (
+    FILES,
+    STATS,
+    frame_dir,
+    read_truth_error,
+    remove_maps,
+    write_frame,
+    write_truth_error,
+)
+from avh.bake.metrics import common_offset, frame_agreement, frame_metrics, summarize, surface_frames
 from avh.body import BodyModel, load_body
 from avh.body.fit import posed_root
 from avh.body.regions import NAMES as REGION_NAMES
@@ -48,7 +58,7 @@ from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import load_scan
 from avh.parallel import ExecutorConfig, map_frames
 from avh.resume import digest, files_digest, frame_done, open_stage, read_record
-from avh.storage import read_json, read_result, write_json
+from avh.storage import read_exr, read_json, read_png, read_result, write_json
 
 log = logging.getLogger("avh.bake")
 
@@ -107,6 +117,12 @@ class BakeResult:
     """Means over the frames of the figures against the ground truth (synthetic captures; per frame in
     ``metrics.json``), and the split of the surface error into what every frame shares and the rest
     (``common_*``, ``per_frame_*``: :func:`~avh.bake.metrics.common_offset`)."""
+    truth_kept: dict[str, float] = field(default_factory=dict)
+    """The same figures over the frames that pass the paper's quality filter (mean κ ≥
+    :data:`~avh.bake.confidence.QUALITY_THRESHOLD`): the frames a dataset can train on."""
+    frame_agreement_db: float | None = None
+    """How well those frames' textures agree with each other (:func:`~avh.bake.metrics.frame_agreement`;
+    no ground truth needed)."""
 
 
 class FrameBaker:
@@ -250,12 +266,21 @@ def write_summary(baker: FrameBaker, stats: dict[int, dict[str, Any]]) -> BakeRe
     the per-frame figures against the truth, when there is one)."""
     good = [s for s in stats.values() if s.get("ok")]
     truth = {f: s["truth"] for f, s in stats.items() if "truth" in s}
+    kept = [f for f, s in stats.items() if s.get("ok") and s["mean_confidence"] >= QUALITY_THRESHOLD]
 
-    def local_maps() -> Iterator[np.ndarray]:
-        for f in truth:
-            local = read_truth_error(baker.frame_dir(f))
-            if local is not None:
-                yield local
+    def textures() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for f in kept:
+            folder = baker.frame_dir(f)
+            yield read_png(folder / FILES["texture"]), read_exr(folder / FILES["confidence"])
+
+    def figures(frames: dict[int, dict[str, float]]) -> dict[str, float]:
+        def local_maps() -> Iterator[np.ndarray]:
+            for f in frames:
+                local = read_truth_error(baker.frame_dir(f))
+                if local is not None:
+                    yield local
+
+        return summarize(frames) | common_offset(local_maps) if frames else {}
 
     result = BakeResult(
         capture=str(baker.capture.root.resolve()),
@@ -266,11 +291,16 @@ def write_summary(baker: FrameBaker, stats: dict[int, dict[str, Any]]) -> BakeRe
         failed={f: s["reason"] for f, s in stats.items() if not s.get("ok")},
         mean_confidence=float(np.mean([s["mean_confidence"] for s in good])) if good else None,
         mean_seconds=float(np.mean([s["seconds"]["total"] for s in good])) if good else None,
-        truth=summarize(truth) | common_offset(local_maps) if truth else {},
+        truth=figures(truth),
+        truth_kept=figures({f: truth[f] for f in kept if f in truth}),
+        frame_agreement_db=frame_agreement(textures),
     )
     write_json(baker.out / "bake.json", asdict(result))
     if truth:
-        write_json(baker.out / "metrics.json", {"overall": result.truth, "frames": truth})
+        write_json(
+            baker.out / "metrics.json",
+            {"overall": result.truth, "kept": result.truth_kept, "kept_frames": kept, "frames": truth},
+        )
     return result
 
 

@@ -20,11 +20,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from avh import checks
+from avh.bake.confidence import QUALITY_THRESHOLD
 from avh.errors import AvhError
 
 FEATURES = ("cos", "sincos")
-QUALITY_THRESHOLD = 130 / 255
-"""Frames whose mean confidence over valid texels is below this are broken (the paper's filter)."""
 
 
 @dataclass

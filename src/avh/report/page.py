@@ -229,6 +229,10 @@ def bake_section(dataset: Path, index: DatasetIndex, bake: BakeResult, unaligned
         ["seconds per frame", f"{bake.mean_seconds or 0:.2f}"],
         ["training / validation frames", f"{len(index.train.frames)} / {len(index.val.frames)}"],
     ]
+    for name, result in [("before alignment", unaligned), ("", bake)]:
+        if result is not None and result.frame_agreement_db is not None:
+            label = "the frames' textures agree to (PSNR, dB)" + (f", {name}" if name else "")
+            rows.append([label, f"{result.frame_agreement_db:.2f}"])
     aligned = " (photometric pose alignment)" if unaligned is not None else ""
     parts = [
         _p(f"{dataset}: {index.resolution}² maps of the {index.body_model or '?'} body{aligned}."),
@@ -240,7 +244,12 @@ def bake_section(dataset: Path, index: DatasetIndex, bake: BakeResult, unaligned
         bakes = [bake] if unaligned is None or not unaligned.truth else [unaligned, bake]
         header = ["", "value"] if len(bakes) == 1 else ["", "before alignment", "aligned"]
         parts.append(_p("The baked maps against the ground truth:"))
-        parts.append(table(header, [[name, *(cell(b.truth) for b in bakes)] for name, cell in _TRUTH_ROWS]))
+        rows = [[name, *(cell(b.truth) for b in bakes)] for name, cell in _TRUTH_ROWS]
+        if all(b.truth_kept for b in bakes):  # the frames that pass the quality filter
+            rows += [
+                [f"{name}, kept frames", *(cell(b.truth_kept) for b in bakes)] for name, cell in _KEPT_ROWS
+            ]
+        parts.append(table(header, rows))
         parts.append(truth_error_figures(dataset, bake.frames))
     return _section("Bake", *parts)
 
@@ -259,6 +268,8 @@ _TRUTH_ROWS: list[tuple[str, Callable[[dict[str, float]], str]]] = [
     ),
 ]
 """The rows of the bake's table against the truth: name, and the cell from ``BakeResult.truth``."""
+_KEPT_ROWS = _TRUTH_ROWS[:3]
+"""The rows repeated for the frames that pass the quality filter (``BakeResult.truth_kept``)."""
 
 
 def truth_error_figures(folder: Path, frames: list[int]) -> str:
