@@ -68,7 +68,7 @@ def test_a_twist_of_the_limbs_is_brought_back(setup):
     def error_mm(f: FrameFit) -> float:  # twists trade between joints: the surface is the judge
         return float(np.linalg.norm(posed_root(body, shape, f.pose) - scan.vertices, axis=1).mean() * 1000)
 
-    assert error_mm(start) > 10.0 and error_mm(fit) < 0.15 * error_mm(start)
+    assert error_mm(start) > 10.0 and error_mm(fit) < 0.06 * error_mm(start)  # 12.6 → 0.44 mm
     assert stats["energy_after"] < stats["energy_before"]
 
 

@@ -48,7 +48,7 @@ class AlignConfig:
     texels: int = 3000
     """Texels of the body's layout looked at (the same in every frame); those a frame sees with
     κ ≥ min_confidence take part."""
-    colour_scale: float = 0.08
+    colour_scale: float = 0.04
     """σ_c: scale of the Cauchy kernel on the colour residual (colours in [0, 1])."""
     geometry_scale: float = 0.002
     """σ_g (metres): scale of the point-to-plane term that keeps the body on the scan."""
@@ -56,7 +56,7 @@ class AlignConfig:
     """w_g: weight of the point-to-plane term."""
     pose_sigma_deg: float = 1.0
     """σ_p: scale (degrees) of the prior on each joint's rotation change."""
-    pose_weight: float = 0.01
+    pose_weight: float = 0.001
     """w_p: weight of the pose prior, per joint, against the mean photometric term."""
     step: float = 0.001
     """Distance (metres) along the scan surface of the central differences of the colour."""
