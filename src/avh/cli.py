@@ -361,7 +361,7 @@ def bake_cmd(
         f"mean confidence {result.mean_confidence or 0:.3f}"
         + (
             f", the frames' textures agree to {result.frame_agreement_db:.2f} dB"
-            if result.frame_agreement_db
+            if result.frame_agreement_db is not None
             else ""
         )
     )

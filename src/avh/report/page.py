@@ -244,12 +244,12 @@ def bake_section(dataset: Path, index: DatasetIndex, bake: BakeResult, unaligned
         bakes = [bake] if unaligned is None or not unaligned.truth else [unaligned, bake]
         header = ["", "value"] if len(bakes) == 1 else ["", "before alignment", "aligned"]
         parts.append(_p("The baked maps against the ground truth:"))
-        rows = [[name, *(cell(b.truth) for b in bakes)] for name, cell in _TRUTH_ROWS]
+        truth_rows = [[name, *(cell(b.truth) for b in bakes)] for name, cell in _TRUTH_ROWS]
         if all(b.truth_kept for b in bakes):  # the frames that pass the quality filter
-            rows += [
+            truth_rows += [
                 [f"{name}, kept frames", *(cell(b.truth_kept) for b in bakes)] for name, cell in _KEPT_ROWS
             ]
-        parts.append(table(header, rows))
+        parts.append(table(header, truth_rows))
         parts.append(truth_error_figures(dataset, bake.frames))
     return _section("Bake", *parts)
 
