@@ -5,9 +5,8 @@ per frame at 1024² on this machine), beyond the two bakes it composes.
 
 Bakes the frames once (or reuses ``--out``), then times :func:`avh.bake.aligned.align_frames` (every
 round; ``--workers N``: on N local worker processes, their start included, as in ``avh bake --align
-pose``, where the first bake's workers are already started; ``--sampling``: how the texels are drawn)
-``--repeat`` times and prints the median seconds per frame and per frame and round (this machine's
-timings vary by ±20% run to run).
+pose``, where the first bake's workers are already started) ``--repeat`` times and prints
+the median seconds per frame and per frame and round (this machine's timings vary by ±20% run to run).
 """
 
 import argparse
@@ -16,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from avh.bake.align import SAMPLING, AlignConfig
+from avh.bake.align import AlignConfig
 from avh.bake.aligned import align_frames
 from avh.bake.frame import BakeConfig
 from avh.bake.stage import BakeStageConfig, open_bake
@@ -31,7 +30,6 @@ def main() -> None:
     parser.add_argument("--frames", default="0")
     parser.add_argument("--res", type=int, default=1024)
     parser.add_argument("--rounds", type=int, default=AlignConfig.rounds)
-    parser.add_argument("--sampling", choices=SAMPLING, default=AlignConfig.sampling)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--out", type=Path, default=None)
@@ -49,15 +47,14 @@ def main() -> None:
         for k in range(args.repeat):
             start = time.perf_counter()
             with session(executor):  # the workers start once for every round
-                align = AlignConfig(rounds=args.rounds, sampling=args.sampling)
-                align_frames(baker, good, align, out / f"aligned_fits{k}", executor)
+                align_frames(baker, good, AlignConfig(rounds=args.rounds), out / f"aligned_fits{k}", executor)
             times.append(time.perf_counter() - start)
     per_frame = statistics.median(times) / max(len(good), 1)
     print(f"runs (s): {', '.join(f'{t:.2f}' for t in times)}")
-    print("| res | frames | rounds | sampling | workers | s per frame | s per frame and round |")
-    print("|---|---|---|---|---|---|---|")
+    print("| res | frames | rounds | workers | s per frame | s per frame and round |")
+    print("|---|---|---|---|---|---|")
     print(
-        f"| {args.res} | {len(good)} | {args.rounds} | {args.sampling} | {args.workers} | {per_frame:.2f} "
+        f"| {args.res} | {len(good)} | {args.rounds} | {args.workers} | {per_frame:.2f} "
         f"| {per_frame / max(args.rounds, 1):.2f} |"
     )
 

@@ -205,11 +205,8 @@ def test_error_sources(tiny_capture, tmp_path):
 
 def test_align_bench(tiny_capture, tmp_path):
     args = ["--capture", tiny_capture[0], "--frames", "0,1", "--res", 32, "--rounds", 1, "--repeat", 2]
-    args += ["--sampling", "uniform"]
     [rows] = tables(bench("align_bench.py", *args, "--out", tmp_path))
-    assert (
-        rows[0]["frames"] == "2" and rows[0]["sampling"] == "uniform" and number(rows[0]["s per frame"]) > 0
-    )
+    assert rows[0]["frames"] == "2" and rows[0]["workers"] == "1" and number(rows[0]["s per frame"]) > 0
     assert all((tmp_path / f"aligned_fits{k}" / "align.json").is_file() for k in (0, 1))
 
 

@@ -7,18 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from avh.bake.align import (
-    SAMPLING,
-    AlignConfig,
-    MeanTexture,
-    ScanColours,
-    Seen,
-    align_frame,
-    aligned_fit,
-    reference,
-    sample,
-    texture_gradient,
-)
+from avh.bake.align import AlignConfig, ScanColours, Seen, align_frame, aligned_fit, reference, sample
 from avh.body.fit import FrameFit, posed_root
 from avh.errors import AvhError
 from avh.geometry.engine import tangent_frames
@@ -50,22 +39,15 @@ def setup(anny_body):
     scan = Mesh(posed_root(body, shape, pose), body.faces, body.uv, body.uv_faces, texture=_pattern(512))
     texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, RES, body.valid_faces)
     truth = FrameFit(pose, np.zeros(3, np.float32), np.zeros(3, np.float32))
-    maps, every = _true_bake(body, shape, truth, scan, texels)
-    rows = sample(texels, AlignConfig.texels)
-    ref = reference([every[rows]], [np.ones(len(rows))])
-    return body, shape, truth, scan, texels, rows, Seen.of(texels, rows, maps), ref
-
-
-def _true_bake(body, shape, truth, scan, texels) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """The bake with the true fit (the scan's colours at every texel, no displacement), and those colours
-    (T, 3) unrounded."""
     every = ScanColours(scan).at(texels.sample(posed_root(body, shape, truth.pose))).colour
-    maps = {
+    maps = {  # the bake with the true fit: the scan's colours at every texel, no displacement
         "confidence": texels.valid[None].astype(np.float32),
         "displacement": np.zeros((3, RES, RES), np.float32),
         "texture": texels.image(np.rint(every * 255).astype(np.uint8)).transpose(2, 0, 1),
     }
-    return maps, every
+    rows = sample(texels, AlignConfig.texels)
+    ref = reference([every[rows]], [np.ones(len(rows))])
+    return body, shape, truth, scan, texels, rows, Seen.of(texels, rows, maps), ref
 
 
 def test_the_sample_of_a_bake_is_its_maps_at_the_sampled_texels(setup):
@@ -75,48 +57,8 @@ def test_the_sample_of_a_bake_is_its_maps_at_the_sampled_texels(setup):
     np.testing.assert_allclose(seen.colour, ref, atol=0.5 / 255 + 1e-6)  # the texture, rounded to 8 bits
 
 
-def _square_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """A square of two triangles over the middle of the UV square: (uv, uv_faces, faces, vertices)."""
-    uv = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]])
-    faces = np.array([[0, 1, 2], [0, 2, 3]])
-    return uv, faces, faces, 4
-
-
-def test_the_gradient_sample_looks_where_the_texture_changes_and_not_at_the_islands_edges():
-    texels = texel_map(*_square_layout(), RES)
-    valid, (_, j) = texels.valid, np.mgrid[0:RES, 0:RES]
-    texture = np.where((j < RES // 2)[..., None], 0.5, _pattern(RES) / 255.0)  # flat | patterned
-    texture = np.where(valid[..., None], texture, 0.0)  # black outside the layout
-    gradient = texture_gradient(texels, texture, valid)
-    left = j.ravel()[texels.texels] < RES // 2 - 1
-    assert gradient[left].max() == 0.0  # flat, and the layout's edge is not the texture's
-    uniform, drawn = sample(texels, 500), sample(texels, 500, weight=gradient)
-    share = [float(np.mean(j.ravel()[texels.texels[r]] < RES // 2)) for r in (uniform, drawn)]
-    assert 0.4 < share[0] < 0.6 and share[1] < 0.05
-    assert len(np.unique(drawn)) == 500 and (np.diff(drawn) > 0).all()
-
-
-def test_the_mean_texture_is_the_confidence_weighted_mean_of_the_frames():
-    rng = np.random.default_rng(0)
-    textures, kappas = rng.random((3, 8, 8, 3)), rng.random((3, 8, 8))
-    kappas[:, 0, 0] = 0  # no frame sees it
-    mean = MeanTexture()
-    for t, k in zip(textures, kappas, strict=True):
-        mean.add(t, k)
-    expected = (kappas[..., None] * textures).sum(0) / np.maximum(kappas.sum(0), 1e-12)[..., None]
-    np.testing.assert_allclose(mean.texture()[1:, 1:], expected[1:, 1:])
-    assert (mean.texture()[0, 0] == 0).all() and not mean.known(0.5)[0, 0]
-    np.testing.assert_array_equal(mean.known(0.5), kappas.sum(0) >= 0.5)
-
-
-@pytest.mark.parametrize("sampling", SAMPLING)
-def test_a_twist_of_the_limbs_is_brought_back(setup, sampling):
+def test_a_twist_of_the_limbs_is_brought_back(setup):
     body, shape, truth, scan, texels, rows, seen, ref = setup
-    if sampling == "gradient":  # drawn by the true texture's gradient
-        maps, every = _true_bake(body, shape, truth, scan, texels)
-        gradient = texture_gradient(texels, maps["texture"].transpose(1, 2, 0) / 255.0, texels.valid)
-        rows = sample(texels, AlignConfig.texels, weight=gradient)
-        seen, ref = Seen.of(texels, rows, maps), reference([every[rows]], [np.ones(len(rows))])
     twisted = truth.pose.copy()
     for joint, axis in (("left_elbow", 0), ("right_knee", 2), ("spine2", 2)):  # about each limb's own axis
         twisted[_joint(body, joint), axis] += np.radians(3.0)

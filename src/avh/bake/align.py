@@ -2,9 +2,8 @@
 agree with a reference texture (beyond the paper, which aligns by geometry only).
 
 A geometric fit cannot see a limb's twist about its own axis nor a slide of the body along the surface,
-but the scan's texture does. A sample of the layout's texels k, the same in every frame (:func:`sample`,
-drawn with probability ∝ the gradient of the frames' mean texture: a flat colour tells nothing of a
-shift), is looked at: where a frame is confident, its body point p_k (shadow mesh) and bake displacement d_k
+but the scan's texture does. A sample of the layout's texels k, the same in every frame (:func:`sample`),
+is looked at: where a frame is confident, its body point p_k (shadow mesh) and bake displacement d_k
 look the scan up at x_k = p_k + d_k; the joint rotations θ and a rigid change (ω, τ) of the root frame
 move p_k. Gauss–Newton with the body linearised at the fit (:func:`avh.fit.refine.linearize`) minimises
 
@@ -22,7 +21,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 import roma
 import torch
@@ -37,8 +35,6 @@ from avh.geometry.mesh import Mesh, interpolate, normalize
 from avh.geometry.texture import covered_sample
 from avh.geometry.uv import TexelCoverage, TexelMap
 
-SAMPLING = ("gradient", "uniform")
-
 
 @dataclass
 class AlignConfig:
@@ -52,9 +48,6 @@ class AlignConfig:
     texels: int = 3000
     """Texels of the body's layout looked at (the same in every frame); those a frame sees with
     κ ≥ min_confidence take part."""
-    sampling: str = "gradient"
-    """How they are drawn: 'gradient' (probability ∝ the gradient of the frames' mean texture, where the
-    colours tell a misalignment) or 'uniform' (every texel alike)."""
     colour_scale: float = 0.04
     """σ_c: scale of the Cauchy kernel on the colour residual (colours in [0, 1])."""
     geometry_scale: float = 0.002
@@ -79,59 +72,15 @@ class AlignConfig:
         checks.at_least(self, 1, "iterations", "texels")
         checks.positive(self, "colour_scale", "geometry_scale", "pose_sigma_deg", "step")
         checks.within(self, 0, 1, "min_confidence")
-        checks.one_of(self, "sampling", SAMPLING)
 
 
-def sample(texels: TexelMap, n: int, seed: int = 0, weight: np.ndarray | None = None) -> np.ndarray:
+def sample(texels: TexelMap, n: int, seed: int = 0) -> np.ndarray:
     """(n,) sorted rows of ``texels``' valid texels (all of them if fewer): the texels the alignment
-    looks at in every frame; drawn uniformly, or with probability ∝ ``weight`` (one per valid texel, ≥ 0;
-    see :func:`texture_gradient`), a thousandth of its mean added so that every texel can be drawn."""
+    looks at in every frame."""
     count = len(texels.texels)
     if count <= n:
         return np.arange(count)
-    p = None
-    if weight is not None:
-        w = np.asarray(weight, np.float64) + 1e-3 * max(float(np.mean(weight)), 1e-12)
-        p = w / w.sum()
-    return np.sort(np.random.default_rng(seed).choice(count, n, replace=False, p=p))
-
-
-def texture_gradient(texels: TexelMap, texture: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """(T,) the magnitude of the luminance gradient (Sobel, per texel) of a texture (R, R, 3) at
-    ``texels``' valid texels, 0 where its 3 × 3 neighbourhood is not all ``known`` (R, R) (a UV island's
-    edge is not the texture's). Where the texture changes, a misalignment shows in the colours: the
-    informative texels for the photometric term."""
-    lum = np.asarray(texture, np.float32).mean(axis=2)
-    gx, gy = cv2.Sobel(lum, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(lum, cv2.CV_32F, 0, 1, ksize=3)
-    inside = cv2.erode(np.asarray(known, np.uint8), np.ones((3, 3), np.uint8), borderValue=0) > 0
-    return np.where(inside, np.hypot(gx, gy), 0.0).ravel()[texels.texels]
-
-
-class MeanTexture:
-    """The κ-weighted mean of frames' textures, one frame added at a time (a frame's full maps are not
-    kept)."""
-
-    def __init__(self) -> None:
-        self.total: np.ndarray | None = None
-        self.weight: np.ndarray | None = None
-
-    def add(self, texture: np.ndarray, kappa: np.ndarray) -> None:
-        """Add a frame's texture (R, R, 3) in [0, 1] with its confidence κ (R, R)."""
-        term = kappa[..., None] * texture
-        if self.total is None or self.weight is None:
-            self.total, self.weight = term, kappa.astype(np.float64)
-        else:
-            self.total, self.weight = self.total + term, self.weight + kappa
-
-    def texture(self) -> np.ndarray:
-        """(R, R, 3) the mean (0 where no frame has weight)."""
-        assert self.total is not None and self.weight is not None, "no frame added"
-        return self.total / np.maximum(self.weight, 1e-12)[..., None]
-
-    def known(self, min_weight: float) -> np.ndarray:
-        """(R, R) where the frames' summed κ is at least ``min_weight``."""
-        assert self.weight is not None, "no frame added"
-        return self.weight >= min_weight
+    return np.sort(np.random.default_rng(seed).choice(count, n, replace=False))
 
 
 @dataclass

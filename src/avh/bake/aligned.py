@@ -6,8 +6,7 @@ OUT/aligned_fits/   the fits aligned to the frames' reference texture, the shape
 OUT/                the bake with the aligned fits (as ``avh bake`` writes it)
 ```
 
-The first bake gives each frame's confidence and displacement, and the texels looked at (drawn by the
-gradient of the frames' mean texture); the reference texture is the κ-weighted
+The first bake gives each frame's confidence and displacement; the reference texture is the κ-weighted
 mean of the frames' colours seen at the body's texels, estimated again after each round of alignment
 (:mod:`avh.bake.align`); the last bake uses the aligned fits, a fits folder like any other. The
 alignment is deterministic, so a rerun finds the same fits and the second bake's finished frames are
@@ -27,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avh.bake.align import AlignConfig, MeanTexture, Seen, align_frame, reference, sample, texture_gradient
+from avh.bake.align import AlignConfig, Seen, align_frame, reference, sample
 from avh.bake.maps import read_maps
 from avh.bake.stage import (
     ALIGNED_FITS,
@@ -139,7 +138,7 @@ def align_frames(
     Each round's frames run on ``executor``'s workers (inline: each scan is read once for every round
     while they fit in ``config.scan_memory_mb``; a worker reads its frame's scan each round)."""
     texels = baker.layout.texels
-    rows = sample_rows(baker, frames, config)
+    rows = sample(texels, config.texels)
     # only the sample of each frame's maps is kept
     seen = {f: Seen.of(texels, rows, read_maps(baker.frame_dir(f), baker.config.resolution)) for f in frames}
     fits = {f: baker.fits.fit(f) for f in frames}
@@ -164,21 +163,6 @@ def align_frames(
     stats = {frame_name(f): stats[frame_name(f)] for f in frames}  # in frame order, however they finished
     write_json(folder / "align.json", {"config": asdict(config), "frames": stats})
     return fits
-
-
-def sample_rows(baker: FrameBaker, frames: list[int], config: AlignConfig) -> np.ndarray:
-    """The rows of the layout's texels that the alignment looks at (:func:`~avh.bake.align.sample`):
-    with ``config.sampling`` 'gradient', drawn by the gradient of the κ-weighted mean of ``frames``'
-    baked textures (their summed κ ≥ ``config.min_confidence``)."""
-    texels = baker.layout.texels
-    if config.sampling == "uniform" or not frames:
-        return sample(texels, config.texels)
-    mean = MeanTexture()
-    for f in frames:
-        maps = read_maps(baker.frame_dir(f), baker.config.resolution, ("texture", "confidence"))
-        mean.add(maps["texture"].transpose(1, 2, 0) / 255.0, maps["confidence"][0].astype(np.float64))
-    gradient = texture_gradient(texels, mean.texture(), mean.known(config.min_confidence))
-    return sample(texels, config.texels, weight=gradient)
 
 
 def _align(baker: FrameBaker, scans: ScanStore, task: _Task) -> tuple[FrameFit, np.ndarray, dict[str, float]]:

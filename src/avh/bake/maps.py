@@ -17,7 +17,6 @@ Images have row 0 at the top (texel (i, j) at u = (j + ½)/R, v = 1 − (i + ½)
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -116,16 +115,13 @@ def read_truth_error(folder: str | os.PathLike) -> np.ndarray | None:
     return read_exr(path) if path.is_file() else None
 
 
-def read_maps(
-    folder: str | os.PathLike, resolution: int, keys: Iterable[str] = tuple(FILES)
-) -> dict[str, np.ndarray]:
-    """Read the maps ``keys`` (all of them by default) of a frame folder as (C, R, R) arrays (texture
-    uint8, ``valid`` bool); a missing or unreadable file, a map of another size, or one holding NaN or
-    infinite values raises :class:`AvhError` naming it."""
+def read_maps(folder: str | os.PathLike, resolution: int) -> dict[str, np.ndarray]:
+    """Read every map of a frame folder as (C, R, R) arrays (texture uint8, ``valid`` bool); a missing or
+    unreadable file, a map of another size, or one holding NaN or infinite values raises
+    :class:`AvhError` naming it."""
     folder = Path(folder)
     maps = {}
-    for key in keys:
-        name = FILES[key]
+    for key, name in FILES.items():
         array = read_png(folder / name) if name.endswith(".png") else read_exr(folder / name)
         shape = (resolution, resolution, 3)[: 3 if key in ("texture", "displacement") else 2]
         if array.shape != shape:
@@ -133,6 +129,5 @@ def read_maps(
         if not np.isfinite(array).all():
             raise AvhError(f"{folder / name}: holds NaN or infinite values")
         maps[key] = array.transpose(2, 0, 1) if array.ndim == 3 else array[None]
-    if "valid" in maps:
-        maps["valid"] = maps["valid"] > 0
+    maps["valid"] = maps["valid"] > 0
     return maps
