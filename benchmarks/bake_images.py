@@ -10,7 +10,9 @@ geometry shows too; ``--unlit`` compares the colours alone.
     PYTHONPATH=src python benchmarks/bake_images.py BAKE [BAKE ...] --cameras 8 --height 512 [--unlit]
 
 Each BAKE is a bake folder of a synthetic capture (``avh bake``; with ``--align pose`` its ``unaligned/``
-folder is one too). One row per bake, pooled over its good frames (and the cameras).
+folder is one too). One row per bake, pooled over its frames (and the cameras): those that pass the
+paper's quality filter, the frames a dataset trains on (``--frames good``: every frame that did not
+fail, a broken scan's too).
 
 A frame's own maps, in its own fit, reproduce its scan whatever the fit: colour c(x) lands at x. What
 the fits' errors spoil is the frames' agreement, which the network and the mean maps rely on:
@@ -25,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from avh.bake.maps import read_maps
+from avh.bake.confidence import QUALITY_THRESHOLD
+from avh.bake.maps import STATS, read_maps
 from avh.bake.stage import BakeResult
 from avh.body.avatar_mesh import avatar_layout, build_avatar
 from avh.body.fit import FrameFit
@@ -33,7 +36,7 @@ from avh.capture.fits import fit_source
 from avh.capture.layout import frame_name, read_capture
 from avh.model.images import pooled, ring, tally
 from avh.render.raycast import render_views, textured
-from avh.storage import read_result
+from avh.storage import read_json, read_result
 from avh.synthetic.oracle import TruthOracle
 
 
@@ -45,6 +48,11 @@ def mean_texture(textures: list[np.ndarray], confidences: list[np.ndarray]) -> n
     return np.where(total > 0, weighted, colour.mean(0)).astype(np.float32)
 
 
+def kept(frame: Path) -> bool:
+    """Whether a baked frame passes the paper's quality filter (its mean κ)."""
+    return read_json(frame / STATS)["mean_confidence"] >= QUALITY_THRESHOLD
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("bakes", type=Path, nargs="+")
@@ -52,6 +60,7 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=512)
     parser.add_argument("--unlit", action="store_true", help="colour alone: no shading by the geometry")
     parser.add_argument("--texture", choices=["own", "mean"], default="own")
+    parser.add_argument("--frames", choices=["kept", "good"], default="kept")
     args = parser.parse_args()
     print("| bake | fits | frames | PSNR union (dB) | PSNR inside (dB) | SSIM | IoU | s per frame |")
     print("|---|---|---|---|---|---|---|---|")
@@ -67,6 +76,8 @@ def main() -> None:
         shape = fits.shape()
         layout = avatar_layout(body, result.config["resolution"])
         good = [f for f in result.frames if f not in result.failed]
+        if args.frames == "kept":
+            good = [f for f in good if kept(folder / "frames" / frame_name(f))]
         maps = {f: read_maps(folder / "frames" / frame_name(f), layout.resolution) for f in good}
         textures = {f: m["texture"].transpose(1, 2, 0).astype(np.float32) / 255 for f, m in maps.items()}
         if args.texture == "mean":

@@ -11,6 +11,7 @@ import json
 import math
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -191,6 +192,18 @@ def test_bake_images(bake_synthetic_run):
     assert number(true["IoU"]) > number(provided["IoU"])  # the provided pose is off
     [[mean]] = tables(bench("bake_images.py", out / "true_uniform", "--height", 96, "--texture", "mean"))
     assert mean["PSNR inside (dB)"] == true["PSNR inside (dB)"]  # one frame: its mean is itself
+
+
+def test_bake_images_leaves_out_the_frames_the_quality_filter_drops(bake_synthetic_run, tmp_path):
+    _, out = bake_synthetic_run
+    shutil.copytree(out / "true_uniform", tmp_path / "bake")
+    [stats] = (tmp_path / "bake" / "frames").glob("*/stats.json")
+    stats.write_text(json.dumps(json.loads(stats.read_text()) | {"mean_confidence": 0.2}))  # a broken scan
+    [[kept]], [[good]] = (
+        tables(bench("bake_images.py", tmp_path / "bake", "--height", 32, "--frames", frames))
+        for frames in ("kept", "good")
+    )
+    assert (kept["frames"], good["frames"]) == ("0", "1")
 
 
 def test_error_sources(tiny_capture, tmp_path):
