@@ -184,3 +184,19 @@ def test_evaluate_compares_the_scans_of_a_capture_without_ground_truth(tiny_run,
     assert images.truth == "scans" and set(images.sets) == {"held_out"}
     assert images.sets["held_out"].poses == 2  # frames 0 and 3, away from training (gap 0), whole scans
     _check_scores(images, "held_out")
+
+
+def test_evaluate_leaves_out_a_held_out_scan_cut_short(tiny_run, tiny_capture, tmp_path, caplog):
+    real = tmp_path / "capture"
+    shutil.copytree(tiny_capture[0], real, ignore=shutil.ignore_patterns("ground_truth"))
+    capture = read_capture(tiny_capture[0])
+    cut, whole = capture.broken_frames[0], 3  # the performer stands still: the broken scan fits frame 3
+    shutil.rmtree(real / "scans" / f"{whole:06d}")
+    shutil.copytree(real / "scans" / f"{cut:06d}", real / "scans" / f"{whole:06d}")
+    dataset = tmp_path / "dataset"
+    shutil.copytree(tiny_run / "dataset", dataset)
+    write_json(dataset / "dataset.json", {**read_json(dataset / "dataset.json"), "capture": str(real)})
+    with caplog.at_level("WARNING", logger="avh.evaluate"):
+        images = _evaluate(tiny_run / "run", dataset)
+    assert images.sets["held_out"].poses == 1  # frame 0 alone
+    assert f"{whole:06d}" in caplog.text and "left out of the image metrics" in caplog.text

@@ -13,6 +13,7 @@ held-out frames and novel poses, on a real one the scans of held-out frames in t
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
@@ -24,12 +25,15 @@ import torch
 
 from avh import checks
 from avh.bake.stage import BakeResult
-from avh.body import load_body
+from avh.body import BodyModel, load_body
+from avh.body.fit import posed_root
 from avh.capture.fits import fit_source
 from avh.capture.layout import Capture, read_capture
 from avh.dataset.index import DatasetIndex, read_index
 from avh.dataset.select import SelectConfig
 from avh.errors import AvhError
+from avh.geometry.engine import RayEngine
+from avh.geometry.mesh import diagonal
 from avh.geometry.meshio import load_scan
 from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
 from avh.model.images import ImageEvaluation, ImageJudge
@@ -40,6 +44,8 @@ from avh.parallel import ExecutorConfig
 from avh.render.raycast import Surface, textured
 from avh.storage import output_file, read_result, write_json, write_png
 from avh.synthetic.oracle import TruthOracle
+
+log = logging.getLogger("avh.evaluate")
 
 Predictor = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 METRICS = ("loss", "texture_loss", "displacement_loss", "psnr_db", "displacement_mm")
@@ -276,7 +282,7 @@ def image_quality(
             for f in held_out_frames(capture.frames, index.train.frames, gap, count, known)
         )
     else:
-        truths = scan_truths(capture, dataset, index, gap, count)
+        truths = scan_truths(capture, dataset, index, gap, count, judge.body, judge.shape)
     first = len(judge.sums)
     for pose, truth in truths:
         judge.judge(pose, truth)
@@ -292,13 +298,28 @@ def image_quality(
     )
 
 
+SCAN_COVER = 0.9
+"""A held-out scan that comes within :data:`COVER_DISTANCE` of less than this share of its fitted body's
+vertices is left out of the images: a scan cut short (the performer half out of the volume, a lost
+camera) would be judged as the avatar's error."""
+COVER_DISTANCE = 0.08
+"""As a share of the fitted body's bounding-box diagonal (about 15 cm for a 1.8 m body): beyond loose
+clothes and a fit 1.5° per joint off, and a scan cut in half still misses a quarter of its body."""
+
+
 def scan_truths(
-    capture: Capture, dataset: Path, index: DatasetIndex, gap: int, count: int
+    capture: Capture,
+    dataset: Path,
+    index: DatasetIndex,
+    gap: int,
+    count: int,
+    body: BodyModel,
+    shape: np.ndarray,
 ) -> Iterator[tuple[np.ndarray, Surface]]:
     """(fitted pose, scan in that pose's root frame) of up to ``count`` held-out frames of a capture
     without ground truth (chosen as :func:`held_out_frames` chooses), placed by the fits the dataset was
-    baked with (its ``bake.json``; without one, the capture's own); frames without such a fit are left
-    out."""
+    baked with (its ``bake.json``; without one, the capture's own); frames without such a fit, and scans
+    that do not cover their fitted body (:data:`SCAN_COVER`), are left out."""
     bake = dataset / "bake.json"
     source = fit_source(capture.root, read_result(bake, BakeResult).fits if bake.is_file() else "provided")
     fitted = {
@@ -310,7 +331,17 @@ def scan_truths(
     poses |= dict(zip(index.train.frames, np.asarray(index.train.poses), strict=True))
     for frame in held_out_frames(sorted(fitted), index.train.frames, gap, count, poses):
         fit, scan = fitted[frame], load_scan(capture.scans[frame])
-        yield fit.pose, textured(dataclasses.replace(scan, vertices=fit.to_root(scan.vertices)))
+        scan = dataclasses.replace(scan, vertices=fit.to_root(scan.vertices))
+        posed = posed_root(body, shape, fit.pose)
+        near = RayEngine(scan.vertices, scan.faces).closest(posed).t <= COVER_DISTANCE * diagonal(posed)
+        if near.mean() < SCAN_COVER:
+            log.warning(
+                "%s: left out of the image metrics: the scan comes near only %.0f%% of its fitted body",
+                capture.scans[frame],
+                100 * near.mean(),
+            )
+            continue
+        yield fit.pose, textured(scan)
 
 
 def against_truth(
