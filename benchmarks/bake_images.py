@@ -78,6 +78,9 @@ def main() -> None:
         good = [f for f in result.frames if f not in result.failed]
         if args.frames == "kept":
             good = [f for f in good if kept(folder / "frames" / frame_name(f))]
+        if not good:  # nothing to render: an empty row, not scores of no pixels
+            print(f"| {folder} | {result.fits} | 0 | | | | | |")
+            continue
         maps = {f: read_maps(folder / "frames" / frame_name(f), layout.resolution) for f in good}
         textures = {f: m["texture"].transpose(1, 2, 0).astype(np.float32) / 255 for f, m in maps.items()}
         if args.texture == "mean":

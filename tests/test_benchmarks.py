@@ -200,10 +200,14 @@ def test_bake_images_leaves_out_the_frames_the_quality_filter_drops(bake_synthet
     [stats] = (tmp_path / "bake" / "frames").glob("*/stats.json")
     stats.write_text(json.dumps(json.loads(stats.read_text()) | {"mean_confidence": 0.2}))  # a broken scan
     [[kept]], [[good]] = (
-        tables(bench("bake_images.py", tmp_path / "bake", "--height", 32, "--frames", frames))
+        tables(
+            bench(
+                "bake_images.py", tmp_path / "bake", "--height", 32, "--frames", frames, "--texture", "mean"
+            )
+        )
         for frames in ("kept", "good")
     )
-    assert (kept["frames"], good["frames"]) == ("0", "1")
+    assert (kept["frames"], kept["SSIM"], good["frames"]) == ("0", "", "1") and number(good["SSIM"]) > 0
 
 
 def test_error_sources(tiny_capture, tmp_path):
