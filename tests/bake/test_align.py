@@ -7,11 +7,20 @@ import dataclasses
 import numpy as np
 import pytest
 
-from avh.bake.align import AlignConfig, ScanColours, Seen, align_frame, aligned_fit, reference, sample
+from avh.bake.align import (
+    AlignConfig,
+    ScanColours,
+    Seen,
+    align_frame,
+    aligned_fit,
+    reference,
+    sample,
+    texel_normals,
+)
 from avh.body.fit import FrameFit, posed_root
 from avh.errors import AvhError
-from avh.geometry.engine import tangent_frames
-from avh.geometry.mesh import Mesh, normalize
+from avh.geometry.engine import RayEngine, tangent_frames
+from avh.geometry.mesh import Mesh, normalize, vertex_normals
 from avh.geometry.texture import atlas_lookup
 from avh.geometry.uv import texel_map
 
@@ -63,7 +72,7 @@ def test_a_twist_of_the_limbs_is_brought_back(setup):
     for joint, axis in (("left_elbow", 0), ("right_knee", 2), ("spine2", 2)):  # about each limb's own axis
         twisted[_joint(body, joint), axis] += np.radians(3.0)
     start = dataclasses.replace(truth, pose=twisted)
-    fit, _, stats = align_frame(body, shape, start, scan, texels, rows, seen, ref, AlignConfig())
+    fit, _, _, stats = align_frame(body, shape, start, scan, texels, rows, seen, ref, AlignConfig())
 
     def error_mm(f: FrameFit) -> float:  # twists trade between joints: the surface is the judge
         return float(np.linalg.norm(posed_root(body, shape, f.pose) - scan.vertices, axis=1).mean() * 1000)
@@ -78,7 +87,7 @@ def test_a_slide_of_the_root_along_the_surface_is_brought_back(setup):
     start = dataclasses.replace(truth, translation=np.array([0.004, 0.0, 0.0], np.float32))
     scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
     config = AlignConfig()
-    fit, _, _ = align_frame(body, shape, start, scan_seen, texels, rows, seen, ref, config)
+    fit, *_ = align_frame(body, shape, start, scan_seen, texels, rows, seen, ref, config)
     assert np.linalg.norm(fit.translation) < 0.001
 
 
@@ -135,3 +144,50 @@ def test_a_scan_without_colour_cannot_be_aligned(setup):
     _, _, _, scan, *_ = setup
     with pytest.raises(AvhError, match="neither a texture nor vertex colours"):
         ScanColours(Mesh(scan.vertices, scan.faces))
+
+
+@pytest.fixture(scope="module")
+def flat_setup(anny_body):
+    """A flat-coloured scan whose clothes' thickness varies along the surface: the colour cannot see a
+    slide there, the thickness the frames agree on can."""
+    body = anny_body
+    shape = body.default_shape().numpy()
+    pose = np.zeros((len(body.pose_joints), 3), np.float32)
+    posed = posed_root(body, shape, pose).astype(np.float64)
+    normals = vertex_normals(posed, body.faces)
+    thickness = 0.004 + 0.002 * np.sin(2 * np.pi * posed[:, 0] / 0.04)  # 2–6 mm, a 4 cm period along x
+    grey = np.full((64, 64, 3), 128, np.uint8)
+    scan = Mesh(posed + thickness[:, None] * normals, body.faces, body.uv, body.uv_faces, texture=grey)
+    texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, RES, body.valid_faces)
+    truth = FrameFit(pose, np.zeros(3, np.float32), np.zeros(3, np.float32))
+    rows = sample(texels, AlignConfig.texels)
+    return body, shape, truth, scan, texels, rows
+
+
+def _seen_by(body, shape, fit: FrameFit, scan: Mesh, texels, rows) -> tuple[Seen, np.ndarray]:
+    """A frame's bake at the sample with ``fit`` (``scan`` in its root frame): κ = 1 where the body's
+    normal meets the scan, d to that hit; and its offsets n · d."""
+    normal = texel_normals(body, shape, fit.pose, texels, rows)
+    p = texels.matrix[rows] @ posed_root(body, shape, fit.pose).astype(np.float64)
+    hits = RayEngine(scan.vertices, scan.faces).cast(p, normal)
+    hit = np.isfinite(hits.t) & (hits.t < 0.02)
+    d = np.where(hit[:, None], normal * np.where(hit, hits.t, 0)[:, None], 0.0)
+    seen = Seen(hit.astype(np.float64), d, np.full((len(rows), 3), 128 / 255))
+    return seen, np.einsum("ij,ij->i", normal, d)
+
+
+@pytest.mark.parametrize("weight", [AlignConfig.thickness_weight, 0.0])
+def test_a_slide_on_a_flat_colour_is_brought_back_by_the_thickness_the_frames_agree_on(flat_setup, weight):
+    body, shape, truth, scan, texels, rows = flat_setup
+    _, thickness = _seen_by(body, shape, truth, scan, texels, rows)  # the other frames' thickness
+    start = dataclasses.replace(truth, translation=np.array([0.006, 0.0, 0.0], np.float32))
+    scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
+    seen, offset = _seen_by(body, shape, start, scan_seen, texels, rows)  # the slid frame's own bake
+    grey, config = np.full((len(rows), 3), 128 / 255), AlignConfig(thickness_weight=weight)
+    fit, _, after, _ = align_frame(body, shape, start, scan_seen, texels, rows, seen, grey, config, thickness)
+    left = np.linalg.norm(fit.translation) * 1000
+    if weight:
+        assert left < 1.0  # 6 mm → under 1 mm
+        assert np.abs(after - thickness)[seen.kappa > 0].mean() < 0.1 * np.abs(offset - thickness).mean()
+    else:  # the colour is flat and the body stays on the scan wherever it slides: nothing to see
+        assert left > 5.0

@@ -317,6 +317,38 @@ def test_the_alignment_on_local_workers_is_the_inline_alignment(tiny_capture, tm
     assert all(s["pose_change_deg"] > 0 for s in moved.values())
 
 
+def test_the_thickness_reference_is_the_frames_mean_offset_from_the_second_round_on(
+    tiny_capture, tmp_path, monkeypatch
+):
+    from avh.bake import aligned
+    from avh.bake.align import AlignConfig, reference
+
+    calls = []
+
+    def recorded(*args, **kwargs):
+        out = align_frame(*args, **kwargs)
+        calls.append((args[-1], args[6].kappa, out[2]))  # thickness, κ, the offsets returned
+        return out
+
+    align_frame = aligned.align_frame
+    monkeypatch.setattr(aligned, "align_frame", recorded)
+    config = BakeStageConfig(
+        tiny_capture[0],
+        tmp_path,
+        frames=[0, 1],
+        align="pose",
+        bake=BakeConfig(resolution=32),
+        alignment=AlignConfig(rounds=2, iterations=2, texels=300),
+    )
+    run(config)
+    first, second = calls[:2], calls[2:]
+    assert len(second) == 2 and all(thickness is None for thickness, *_ in first)
+    mean = reference([offset[:, None] for *_, offset in first], [kappa for _, kappa, _ in first])[:, 0]
+    for thickness, *_ in second:
+        np.testing.assert_allclose(thickness, mean)
+    assert np.isfinite(mean).mean() > 0.5  # the texels some frame sees
+
+
 def test_the_alignments_scan_store_reads_each_scan_once_within_its_budget(tiny_capture, monkeypatch):
     from avh.bake import aligned
 

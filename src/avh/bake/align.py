@@ -1,20 +1,28 @@
 """Photometric pose alignment: refine a frame's fit so that the scan's colours seen at the body's texels
-agree with a reference texture (beyond the paper, which aligns by geometry only).
+agree with a reference texture, and the clothes' thickness over the body with the other frames' (beyond
+the paper, which aligns by geometry only).
 
 A geometric fit cannot see a limb's twist about its own axis nor a slide of the body along the surface,
-but the scan's texture does. A sample of the layout's texels k, the same in every frame (:func:`sample`),
-is looked at: where a frame is confident, its body point p_k (shadow mesh) and bake displacement d_k
-look the scan up at x_k = p_k + d_k; the joint rotations θ and a rigid change (ω, τ) of the root frame
-move p_k. Gauss–Newton with the body linearised at the fit (:func:`avh.fit.refine.linearize`) minimises
+but the scan's texture does, and so does the clothes' thickness where it varies (on a flat colour too).
+A sample of the layout's texels k, the same in every frame (:func:`sample`), is looked at: where a frame
+is confident, its body point p_k (shadow mesh, normal n_k) and bake displacement d_k look the scan up at
+x_k = p_k + d_k; the joint rotations θ and a rigid change (ω, τ) of the root frame move p_k. Gauss–Newton
+with the body linearised at the fit (:func:`avh.fit.refine.linearize`) minimises
 
-    E = Σ_k κ_k ρ(|c(x_k) − c̄_k|² / σ_c²) + w_g Σ_k κ_k (n_k · (x_k − q_k))² / σ_g² + w_p Σ_j |Δθ_j|² / σ_p²
+    E = Σ_k κ_k ρ(|c(x_k) − c̄_k|² / σ_c²) + w_g Σ_k κ_k (m_k · (x_k − q_k))² / σ_g²
+        + w_t Σ_k κ_k ρ((m'_k · (y_k − q'_k))² / σ_t²) + w_p Σ_j |Δθ_j|² / σ_p²
 
-where c is the scan's colour at the closest scan point q_k, c̄ the reference (the κ-weighted mean of
-the frames' colours at the sample), ρ a Cauchy kernel. The colour's gradient along the scan comes from
+where c is the scan's colour at the closest scan point q_k of x_k (m_k the scan's normal there), c̄ the
+reference (the κ-weighted mean of the frames' colours at the sample), ρ a Cauchy kernel. The second term
+keeps the body on the scan. The third, the thickness, puts on the scan (q'_k, m'_k: y_k's closest scan
+point and its normal) the point y_k that lies d_k from p_k but with its part along n_k replaced by the
+frames' κ-weighted mean offset δ̄_k = mean n_k · (x_k − p_k): a frame whose body sits elsewhere under
+the clothes than the others' sees the thickness differ. The colour's gradient along the scan comes from
 the scan's texture atlas (central differences ``step`` apart along the surface, taken in the atlas
 through the UV map of the scan triangle: no further closest-point queries) or, for a scan coloured per
-vertex, from its linear colours on the triangle. The reference is estimated again from the aligned
-frames (:func:`reference`) ``rounds`` times.
+vertex, from its linear colours on the triangle. The references are estimated again from the aligned
+frames (:func:`reference`) in each of the ``rounds``; the thickness from the second round on, once the
+colours have brought large twists back (it holds the surface where it is and would slow that down).
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from avh.body.fit import FrameFit, posed_root
 from avh.errors import AvhError
 from avh.fit.refine import linearize
 from avh.geometry.engine import RayEngine, tangent_frames
-from avh.geometry.mesh import Mesh, interpolate, normalize
+from avh.geometry.mesh import Mesh, interpolate, normalize, vertex_normals
 from avh.geometry.texture import covered_sample
 from avh.geometry.uv import TexelCoverage, TexelMap
 
@@ -54,6 +62,10 @@ class AlignConfig:
     """σ_g (metres): scale of the point-to-plane term that keeps the body on the scan."""
     geometry_weight: float = 0.1
     """w_g: weight of the point-to-plane term."""
+    thickness_scale: float = 0.002
+    """σ_t (metres): scale of the Cauchy kernel on the thickness residual."""
+    thickness_weight: float = 10.0
+    """w_t: weight of the thickness term, from the second round on (0: off)."""
     pose_sigma_deg: float = 1.0
     """σ_p: scale (degrees) of the prior on each joint's rotation change."""
     pose_weight: float = 0.001
@@ -181,6 +193,8 @@ class _Problem:
     """(K,) κ, normalised to sum 1."""
     target: np.ndarray
     n_pose: int
+    anchor: np.ndarray | None
+    """(K, 3) y_k − p_k, where the thickness term puts the scan (None: no thickness term)."""
 
     def points(self, delta: np.ndarray) -> np.ndarray:
         return self.p + self.jacobian @ delta + self.d
@@ -195,6 +209,7 @@ def _problem(
     displacement: np.ndarray,
     weight: np.ndarray,
     target: np.ndarray,
+    anchor: np.ndarray | None,
 ) -> _Problem:
     rest, jac = linearize(
         body,
@@ -209,7 +224,7 @@ def _problem(
     jp = np.asarray(m @ jac.numpy().reshape(len(rest), -1), np.float64).reshape(len(rows), 3, n_pose)
     rigid = np.concatenate([_skew_columns(p), np.broadcast_to(np.eye(3), (len(rows), 3, 3))], axis=2)
     jacobian = np.concatenate([jp, rigid], axis=2)
-    return _Problem(p, jacobian, displacement, weight / weight.sum(), target, n_pose)
+    return _Problem(p, jacobian, displacement, weight / weight.sum(), target, n_pose, anchor)
 
 
 @dataclass
@@ -224,6 +239,12 @@ class _State:
     geometry: np.ndarray
     """(K,) point-to-plane residuals / σ_g."""
     look: Lookup
+    thickness: np.ndarray
+    """(K,) thickness residuals / σ_t (zero without the term)."""
+    thickness_robust: np.ndarray
+    """(K,) their Cauchy kernel's weights (times κ and w_t)."""
+    thickness_normal: np.ndarray
+    """(K, 3) m'_k."""
 
 
 def _state(problem: _Problem, colours: ScanColours, delta: np.ndarray, config: AlignConfig) -> _State:
@@ -236,7 +257,17 @@ def _state(problem: _Problem, colours: ScanColours, delta: np.ndarray, config: A
     pose = delta[: problem.n_pose].reshape(-1, 3)
     prior = config.pose_weight * (pose**2).sum() / np.radians(config.pose_sigma_deg) ** 2
     energy = float((w * np.log1p(s2)).sum() + config.geometry_weight * (w * geo * geo).sum() + prior)
-    return _State(energy, r, w / (1.0 + s2), geo, look)
+    thick, thick_normal = np.zeros(len(x)), np.zeros_like(x)
+    if problem.anchor is not None:
+        y = problem.p + problem.jacobian @ delta + problem.anchor
+        near = colours.engine.closest(y)
+        assert near.point is not None
+        thick_normal = near.normal.astype(np.float64)
+        thick = np.einsum("ij,ij->i", thick_normal, y - near.point) / config.thickness_scale
+    t2 = thick * thick
+    energy += config.thickness_weight * float((w * np.log1p(t2)).sum())
+    robust = config.thickness_weight * w / (1.0 + t2)
+    return _State(energy, r, w / (1.0 + s2), geo, look, thick, robust, thick_normal)
 
 
 def align_pose(
@@ -256,9 +287,11 @@ def align_pose(
         jg = np.einsum("kj,kjp->kp", state.look.normal.astype(np.float64), problem.jacobian)
         jg /= config.geometry_scale
         sc = np.repeat(state.robust, 3)
-        h = (jc * sc[:, None]).T @ jc + (jg * wg[:, None]).T @ jg + np.diag(prior)
+        jt = np.einsum("kj,kjp->kp", state.thickness_normal, problem.jacobian) / config.thickness_scale
+        wt = state.thickness_robust
+        h = (jc * sc[:, None]).T @ jc + (jg * wg[:, None]).T @ jg + (jt * wt[:, None]).T @ jt + np.diag(prior)
         g = (jc * sc[:, None]).T @ (state.residual / config.colour_scale).ravel()
-        g += (jg * wg[:, None]).T @ state.geometry + prior * delta
+        g += (jg * wg[:, None]).T @ state.geometry + (jt * wt[:, None]).T @ state.thickness + prior * delta
         while damping < 1e6:
             trial = delta - np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), g)
             moved = _state(problem, colours, trial, config)
@@ -316,18 +349,25 @@ def align_frame(
     seen: Seen,
     reference: np.ndarray,
     config: AlignConfig,
-) -> tuple[FrameFit, np.ndarray, dict[str, float]]:
+    thickness: np.ndarray | None = None,
+) -> tuple[FrameFit, np.ndarray, np.ndarray, dict[str, float]]:
     """The fit of one frame aligned to the ``reference`` colours (S, 3) at the sample ``rows`` (NaN where
-    unknown), and the frame's colours there with the aligned fit (for the next reference):
-    ``scan_root`` is the scan in the fit's root frame, ``seen`` the frame's bake with that fit."""
+    unknown) and, unless None, to the frames' mean ``thickness`` δ̄ (S,); and the frame's colours and
+    offsets δ there with the aligned fit (for the next references): ``scan_root`` is the scan in the
+    fit's root frame, ``seen`` the frame's bake with that fit."""
     kappa, displacement = seen.kappa, seen.displacement
     use = np.flatnonzero((kappa >= config.min_confidence) & np.isfinite(reference).all(axis=1))
     colours = ScanColours(scan_root)
     stats: dict[str, float] = {"texels": float(len(use))}
     delta = np.zeros(3 * len(body.pose_joints) + 6)
     if len(use):
+        anchor = None
+        if thickness is not None and config.thickness_weight > 0:
+            n = texel_normals(body, shape, fit.pose, texels, rows[use])
+            d = displacement[use]
+            anchor = d + (thickness[use] - np.einsum("ij,ij->i", n, d))[:, None] * n
         problem = _problem(
-            body, shape, fit.pose, texels, rows[use], displacement[use], kappa[use], reference[use]
+            body, shape, fit.pose, texels, rows[use], displacement[use], kappa[use], reference[use], anchor
         )
         delta, found = align_pose(problem, colours, config)
         stats |= found
@@ -337,7 +377,18 @@ def align_frame(
     # the aligned body in the old root frame (R_ω p + τ), where the scan is
     turn = roma.rotvec_to_rotmat(torch.as_tensor(delta[n_pose : n_pose + 3])).numpy()
     p = texels.matrix[rows] @ posed_root(body, shape, aligned.pose).astype(np.float64)
-    return aligned, colours.at((p + displacement) @ turn.T + delta[n_pose + 3 :]).colour, stats
+    p, moved = p @ turn.T + delta[n_pose + 3 :], displacement @ turn.T
+    look = colours.at(p + moved)
+    normal = texel_normals(body, shape, aligned.pose, texels, rows) @ turn.T
+    return aligned, look.colour, np.einsum("ij,ij->i", normal, look.point - p), stats
+
+
+def texel_normals(
+    body: BodyModel, shape: np.ndarray, pose: np.ndarray, texels: TexelMap, rows: np.ndarray
+) -> np.ndarray:
+    """(S, 3) unit normals of the body in ``pose`` (root frame) at the layout's texel ``rows``."""
+    posed = posed_root(body, shape, pose).astype(np.float64)
+    return np.asarray(normalize(texels.matrix[rows] @ vertex_normals(posed, body.faces)), np.float64)
 
 
 def reference(colours: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:

@@ -125,6 +125,7 @@ class _Task:
     rows: np.ndarray
     reference: np.ndarray
     config: AlignConfig
+    thickness: np.ndarray | None
 
 
 def align_frames(
@@ -144,18 +145,21 @@ def align_frames(
     fits = {f: baker.fits.fit(f) for f in frames}
     weights = [seen[f].kappa for f in frames]
     colours = {f: seen[f].colour for f in frames}
+    offsets: dict[int, np.ndarray] = {}
     stats: dict[str, dict[str, float]] = {}
     # a scan is kept only for a later round
     scans = ScanStore(baker.capture.scans, config.scan_memory_mb * 1e6 if config.rounds > 1 else 0)
     args = (baker.capture.root, baker.out, baker.config, baker.fits, baker.retry_failed)
     for k in range(config.rounds if frames else 0):  # no good frame: nothing to align
         ref = reference([colours[f] for f in frames], weights)
-        tasks = [_Task(f, fits[f], seen[f], rows, ref, config) for f in frames]
+        thickness = reference([offsets[f][:, None] for f in frames], weights)[:, 0] if offsets else None
+        tasks = [_Task(f, fits[f], seen[f], rows, ref, config, thickness) for f in frames]
         inline = functools.partial(_align, baker, scans)
-        for task, (fit, colour, frame_stats) in map_frames(
+        for task, (fit, colour, offset, frame_stats) in map_frames(
             _align_in_worker, tasks, executor, init_worker, args, inline=inline
         ):
-            fits[task.frame], colours[task.frame], stats[frame_name(task.frame)] = fit, colour, frame_stats
+            fits[task.frame], colours[task.frame], offsets[task.frame] = fit, colour, offset
+            stats[frame_name(task.frame)] = frame_stats
         changes = [s["pose_change_deg"] for s in stats.values()]
         log.info(
             "alignment round %d: mean joint change %.2f°", k + 1, float(np.mean(changes)) if changes else 0
@@ -165,7 +169,9 @@ def align_frames(
     return fits
 
 
-def _align(baker: FrameBaker, scans: ScanStore, task: _Task) -> tuple[FrameFit, np.ndarray, dict[str, float]]:
+def _align(
+    baker: FrameBaker, scans: ScanStore, task: _Task
+) -> tuple[FrameFit, np.ndarray, np.ndarray, dict[str, float]]:
     """:func:`~avh.bake.align.align_frame` of one task, its scan from ``scans``."""
     f = task.frame
     scan = scans.get(f)
@@ -182,11 +188,12 @@ def _align(baker: FrameBaker, scans: ScanStore, task: _Task) -> tuple[FrameFit, 
                 task.seen,
                 task.reference,
                 task.config,
+                task.thickness,
             )
     except AvhError as exc:
         raise AvhError(f"{baker.capture.scans[f]}: {exc}") from exc
 
 
-def _align_in_worker(task: _Task) -> tuple[FrameFit, np.ndarray, dict[str, float]]:
+def _align_in_worker(task: _Task) -> tuple[FrameFit, np.ndarray, np.ndarray, dict[str, float]]:
     baker = worker_baker()
     return _align(baker, ScanStore(baker.capture.scans, 0), task)
