@@ -80,9 +80,11 @@ class AlignConfig:
 
     def __post_init__(self) -> None:
         checks.finite(self)
-        checks.at_least(self, 0, "rounds", "geometry_weight", "pose_weight", "scan_memory_mb")
+        checks.at_least(
+            self, 0, "rounds", "geometry_weight", "thickness_weight", "pose_weight", "scan_memory_mb"
+        )
         checks.at_least(self, 1, "iterations", "texels")
-        checks.positive(self, "colour_scale", "geometry_scale", "pose_sigma_deg", "step")
+        checks.positive(self, "colour_scale", "geometry_scale", "thickness_scale", "pose_sigma_deg", "step")
         checks.within(self, 0, 1, "min_confidence")
 
 
