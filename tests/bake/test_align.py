@@ -16,6 +16,7 @@ from avh.bake.align import (
     reference,
     sample,
     texel_normals,
+    thickness_reference,
 )
 from avh.body.fit import FrameFit, posed_root
 from avh.errors import AvhError
@@ -179,15 +180,42 @@ def _seen_by(body, shape, fit: FrameFit, scan: Mesh, texels, rows) -> tuple[Seen
 @pytest.mark.parametrize("weight", [AlignConfig.thickness_weight, 0.0])
 def test_a_slide_on_a_flat_colour_is_brought_back_by_the_thickness_the_frames_agree_on(flat_setup, weight):
     body, shape, truth, scan, texels, rows = flat_setup
-    _, thickness = _seen_by(body, shape, truth, scan, texels, rows)  # the other frames' thickness
+    _, offset = _seen_by(body, shape, truth, scan, texels, rows)  # the other frames' thickness, agreed
+    thickness = np.stack([offset, np.zeros_like(offset)], axis=1)
     start = dataclasses.replace(truth, translation=np.array([0.006, 0.0, 0.0], np.float32))
     scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
-    seen, offset = _seen_by(body, shape, start, scan_seen, texels, rows)  # the slid frame's own bake
+    seen, slid = _seen_by(body, shape, start, scan_seen, texels, rows)  # the slid frame's own bake
     grey, config = np.full((len(rows), 3), 128 / 255), AlignConfig(thickness_weight=weight)
     fit, _, after, _ = align_frame(body, shape, start, scan_seen, texels, rows, seen, grey, config, thickness)
     left = np.linalg.norm(fit.translation) * 1000
     if weight:
         assert left < 1.0  # 6 mm → under 1 mm
-        assert np.abs(after - thickness)[seen.kappa > 0].mean() < 0.1 * np.abs(offset - thickness).mean()
+        mean = thickness[:, 0]
+        assert np.abs(after - mean)[seen.kappa > 0].mean() < 0.1 * np.abs(slid - mean).mean()
     else:  # the colour is flat and the body stays on the scan wherever it slides: nothing to see
         assert left > 5.0
+
+
+def test_the_thickness_reference_is_the_weighted_mean_offset_and_its_spread():
+    offsets = [np.array([1.0, 2.0, 5.0]), np.array([3.0, 2.0, 7.0]), np.array([9.0, 2.0, 0.0])]
+    weights = [np.array([1.0, 1.0, 1.0]), np.array([1.0, 0.5, 3.0]), np.array([0.0, 0.0, 0.0])]
+    mean, spread = thickness_reference(offsets, weights).T
+    np.testing.assert_allclose(mean, [2.0, 2.0, 6.5])
+    np.testing.assert_allclose(spread, [1.0, 0.0, np.sqrt(0.75)], atol=1e-7)
+    assert np.isnan(thickness_reference([np.ones(2)], [np.array([1.0, 0.0])])[1]).all()  # nobody sees it
+
+
+def test_a_thickness_the_frames_disagree_on_pulls_less(flat_setup):
+    """Folds that move with the pose make a texel's offset vary between frames: the term trusts it less."""
+    body, shape, truth, scan, texels, rows = flat_setup
+    _, offset = _seen_by(body, shape, truth, scan, texels, rows)
+    start = dataclasses.replace(truth, translation=np.array([0.006, 0.0, 0.0], np.float32))
+    scan_seen = dataclasses.replace(scan, vertices=start.to_root(scan.vertices))
+    seen, _ = _seen_by(body, shape, start, scan_seen, texels, rows)
+    grey, config = np.full((len(rows), 3), 128 / 255), AlignConfig(iterations=2)
+    left = []
+    for spread in (0.0, 0.01):  # agreed, or varying by 1 cm from frame to frame
+        thickness = np.stack([offset, np.full_like(offset, spread)], axis=1)
+        fit, *_ = align_frame(body, shape, start, scan_seen, texels, rows, seen, grey, config, thickness)
+        left.append(np.linalg.norm(fit.translation) * 1000)
+    assert left[0] < 0.5 * left[1] and left[1] < 6.0  # both move; the disagreed-on thickness less far

@@ -321,7 +321,7 @@ def test_the_thickness_reference_is_the_frames_mean_offset_from_the_second_round
     tiny_capture, tmp_path, monkeypatch
 ):
     from avh.bake import aligned
-    from avh.bake.align import AlignConfig, reference
+    from avh.bake.align import AlignConfig, thickness_reference
 
     calls = []
 
@@ -343,10 +343,10 @@ def test_the_thickness_reference_is_the_frames_mean_offset_from_the_second_round
     run(config)
     first, second = calls[:2], calls[2:]
     assert len(second) == 2 and all(thickness is None for thickness, *_ in first)
-    mean = reference([offset[:, None] for *_, offset in first], [kappa for _, kappa, _ in first])[:, 0]
+    expected = thickness_reference([offset for *_, offset in first], [kappa for _, kappa, _ in first])
     for thickness, *_ in second:
-        np.testing.assert_allclose(thickness, mean)
-    assert np.isfinite(mean).mean() > 0.5  # the texels some frame sees
+        np.testing.assert_allclose(thickness, expected)
+    assert np.isfinite(expected).all(axis=1).mean() > 0.5  # the texels some frame sees
 
 
 def test_the_alignments_scan_store_reads_each_scan_once_within_its_budget(tiny_capture, monkeypatch):

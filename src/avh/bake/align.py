@@ -10,14 +10,16 @@ x_k = p_k + d_k; the joint rotations θ and a rigid change (ω, τ) of the root 
 with the body linearised at the fit (:func:`avh.fit.refine.linearize`) minimises
 
     E = Σ_k κ_k ρ(|c(x_k) − c̄_k|² / σ_c²) + w_g Σ_k κ_k (m_k · (x_k − q_k))² / σ_g²
-        + w_t Σ_k κ_k ρ((m'_k · (y_k − q'_k))² / σ_t²) + w_p Σ_j |Δθ_j|² / σ_p²
+        + w_t Σ_k κ_k ρ((m'_k · (y_k − q'_k))² / (σ_t² + s_k²)) + w_p Σ_j |Δθ_j|² / σ_p²
 
 where c is the scan's colour at the closest scan point q_k of x_k (m_k the scan's normal there), c̄ the
 reference (the κ-weighted mean of the frames' colours at the sample), ρ a Cauchy kernel. The second term
 keeps the body on the scan. The third, the thickness, puts on the scan (q'_k, m'_k: y_k's closest scan
 point and its normal) the point y_k that lies d_k from p_k but with its part along n_k replaced by the
 frames' κ-weighted mean offset δ̄_k = mean n_k · (x_k − p_k): a frame whose body sits elsewhere under
-the clothes than the others' sees the thickness differ. The colour's gradient along the scan comes from
+the clothes than the others' sees the thickness differ. s_k is the offsets' spread over the frames:
+where the clothes move with the pose (folds, a hem that rides up), the offset varies and pulls less, so
+that the joints do not bend to iron the folds out. The colour's gradient along the scan comes from
 the scan's texture atlas (central differences ``step`` apart along the surface, taken in the atlas
 through the UV map of the scan triangle: no further closest-point queries) or, for a scan coloured per
 vertex, from its linear colours on the triangle. The references are estimated again from the aligned
@@ -62,9 +64,10 @@ class AlignConfig:
     """σ_g (metres): scale of the point-to-plane term that keeps the body on the scan."""
     geometry_weight: float = 0.1
     """w_g: weight of the point-to-plane term."""
-    thickness_scale: float = 0.002
-    """σ_t (metres): scale of the Cauchy kernel on the thickness residual."""
-    thickness_weight: float = 10.0
+    thickness_scale: float = 0.0005
+    """σ_t (metres): the thickness residual's scale where the frames agree on it exactly; a texel whose
+    offset varies by s from frame to frame (folds that move with the pose) gets √(σ_t² + s²)."""
+    thickness_weight: float = 3.0
     """w_t: weight of the thickness term, from the second round on (0: off)."""
     pose_sigma_deg: float = 1.0
     """σ_p: scale (degrees) of the prior on each joint's rotation change."""
@@ -197,6 +200,8 @@ class _Problem:
     n_pose: int
     anchor: np.ndarray | None
     """(K, 3) y_k − p_k, where the thickness term puts the scan (None: no thickness term)."""
+    spread: np.ndarray | None
+    """(K,) the thickness residuals' scales √(σ_t² + s_k²)."""
 
     def points(self, delta: np.ndarray) -> np.ndarray:
         return self.p + self.jacobian @ delta + self.d
@@ -212,6 +217,7 @@ def _problem(
     weight: np.ndarray,
     target: np.ndarray,
     anchor: np.ndarray | None,
+    spread: np.ndarray | None,
 ) -> _Problem:
     rest, jac = linearize(
         body,
@@ -226,7 +232,7 @@ def _problem(
     jp = np.asarray(m @ jac.numpy().reshape(len(rest), -1), np.float64).reshape(len(rows), 3, n_pose)
     rigid = np.concatenate([_skew_columns(p), np.broadcast_to(np.eye(3), (len(rows), 3, 3))], axis=2)
     jacobian = np.concatenate([jp, rigid], axis=2)
-    return _Problem(p, jacobian, displacement, weight / weight.sum(), target, n_pose, anchor)
+    return _Problem(p, jacobian, displacement, weight / weight.sum(), target, n_pose, anchor, spread)
 
 
 @dataclass
@@ -242,7 +248,7 @@ class _State:
     """(K,) point-to-plane residuals / σ_g."""
     look: Lookup
     thickness: np.ndarray
-    """(K,) thickness residuals / σ_t (zero without the term)."""
+    """(K,) thickness residuals over their scales (zero without the term)."""
     thickness_robust: np.ndarray
     """(K,) their Cauchy kernel's weights (times κ and w_t)."""
     thickness_normal: np.ndarray
@@ -260,12 +266,12 @@ def _state(problem: _Problem, colours: ScanColours, delta: np.ndarray, config: A
     prior = config.pose_weight * (pose**2).sum() / np.radians(config.pose_sigma_deg) ** 2
     energy = float((w * np.log1p(s2)).sum() + config.geometry_weight * (w * geo * geo).sum() + prior)
     thick, thick_normal = np.zeros(len(x)), np.zeros_like(x)
-    if problem.anchor is not None:
+    if problem.anchor is not None and problem.spread is not None:
         y = problem.p + problem.jacobian @ delta + problem.anchor
         near = colours.engine.closest(y)
         assert near.point is not None
         thick_normal = near.normal.astype(np.float64)
-        thick = np.einsum("ij,ij->i", thick_normal, y - near.point) / config.thickness_scale
+        thick = np.einsum("ij,ij->i", thick_normal, y - near.point) / problem.spread
     t2 = thick * thick
     energy += config.thickness_weight * float((w * np.log1p(t2)).sum())
     robust = config.thickness_weight * w / (1.0 + t2)
@@ -289,7 +295,8 @@ def align_pose(
         jg = np.einsum("kj,kjp->kp", state.look.normal.astype(np.float64), problem.jacobian)
         jg /= config.geometry_scale
         sc = np.repeat(state.robust, 3)
-        jt = np.einsum("kj,kjp->kp", state.thickness_normal, problem.jacobian) / config.thickness_scale
+        jt = np.einsum("kj,kjp->kp", state.thickness_normal, problem.jacobian)
+        jt = jt / (problem.spread[:, None] if problem.spread is not None else 1.0)
         wt = state.thickness_robust
         h = (jc * sc[:, None]).T @ jc + (jg * wg[:, None]).T @ jg + (jt * wt[:, None]).T @ jt + np.diag(prior)
         g = (jc * sc[:, None]).T @ (state.residual / config.colour_scale).ravel()
@@ -354,7 +361,8 @@ def align_frame(
     thickness: np.ndarray | None = None,
 ) -> tuple[FrameFit, np.ndarray, np.ndarray, dict[str, float]]:
     """The fit of one frame aligned to the ``reference`` colours (S, 3) at the sample ``rows`` (NaN where
-    unknown) and, unless None, to the frames' mean ``thickness`` δ̄ (S,); and the frame's colours and
+    unknown) and, unless None, to the frames' ``thickness`` (S, 2: the mean offset δ̄ and its spread s,
+    :func:`thickness_reference`); and the frame's colours and
     offsets δ there with the aligned fit (for the next references): ``scan_root`` is the scan in the
     fit's root frame, ``seen`` the frame's bake with that fit."""
     kappa, displacement = seen.kappa, seen.displacement
@@ -363,13 +371,23 @@ def align_frame(
     stats: dict[str, float] = {"texels": float(len(use))}
     delta = np.zeros(3 * len(body.pose_joints) + 6)
     if len(use):
-        anchor = None
+        anchor = spread = None
         if thickness is not None and config.thickness_weight > 0:
             n = texel_normals(body, shape, fit.pose, texels, rows[use])
-            d = displacement[use]
-            anchor = d + (thickness[use] - np.einsum("ij,ij->i", n, d))[:, None] * n
+            d, (mean, s) = displacement[use], thickness[use].T
+            anchor = d + (mean - np.einsum("ij,ij->i", n, d))[:, None] * n
+            spread = np.sqrt(config.thickness_scale**2 + s * s)
         problem = _problem(
-            body, shape, fit.pose, texels, rows[use], displacement[use], kappa[use], reference[use], anchor
+            body,
+            shape,
+            fit.pose,
+            texels,
+            rows[use],
+            displacement[use],
+            kappa[use],
+            reference[use],
+            anchor,
+            spread,
         )
         delta, found = align_pose(problem, colours, config)
         stats |= found
@@ -391,6 +409,14 @@ def texel_normals(
     """(S, 3) unit normals of the body in ``pose`` (root frame) at the layout's texel ``rows``."""
     posed = posed_root(body, shape, pose).astype(np.float64)
     return np.asarray(normalize(texels.matrix[rows] @ vertex_normals(posed, body.faces)), np.float64)
+
+
+def thickness_reference(offsets: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:
+    """(S, 2) the κ-weighted mean of the frames' offsets (S,) with weights (S,) and their spread (the
+    weighted standard deviation); NaN where no frame has weight."""
+    moments = reference([np.stack([o, o * o], axis=1) for o in offsets], weights)
+    mean = moments[:, 0]
+    return np.stack([mean, np.sqrt(np.maximum(moments[:, 1] - mean * mean, 0.0))], axis=1)
 
 
 def reference(colours: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:

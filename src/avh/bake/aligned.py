@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avh.bake.align import AlignConfig, Seen, align_frame, reference, sample
+from avh.bake.align import AlignConfig, Seen, align_frame, reference, sample, thickness_reference
 from avh.bake.maps import read_maps
 from avh.bake.stage import (
     ALIGNED_FITS,
@@ -152,7 +152,7 @@ def align_frames(
     args = (baker.capture.root, baker.out, baker.config, baker.fits, baker.retry_failed)
     for k in range(config.rounds if frames else 0):  # no good frame: nothing to align
         ref = reference([colours[f] for f in frames], weights)
-        thickness = reference([offsets[f][:, None] for f in frames], weights)[:, 0] if offsets else None
+        thickness = thickness_reference([offsets[f] for f in frames], weights) if offsets else None
         tasks = [_Task(f, fits[f], seen[f], rows, ref, config, thickness) for f in frames]
         inline = functools.partial(_align, baker, scans)
         for task, (fit, colour, offset, frame_stats) in map_frames(
