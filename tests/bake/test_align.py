@@ -13,6 +13,7 @@ from avh.bake.align import (
     Seen,
     align_frame,
     aligned_fit,
+    pose_neighbours,
     reference,
     sample,
     texel_normals,
@@ -203,6 +204,20 @@ def test_the_thickness_reference_is_the_weighted_mean_offset_and_its_spread():
     np.testing.assert_allclose(mean, [2.0, 2.0, 6.5])
     np.testing.assert_allclose(spread, [1.0, 0.0, np.sqrt(0.75)], atol=1e-7)
     assert np.isnan(thickness_reference([np.ones(2)], [np.array([1.0, 0.0])])[1]).all()  # nobody sees it
+
+
+def test_the_pose_neighbours_are_the_closest_rotations_each_frame_first():
+    bend = np.zeros((5, 2, 3))
+    bend[:, 0, 0] = np.radians([0.0, 10.0, 80.0, 12.0, 90.0])  # the first joint bends about x
+    bend[4, 1, 2] = np.radians(5.0)
+    near = pose_neighbours(bend, 2)
+    np.testing.assert_array_equal(near, [[0, 1], [1, 3], [2, 4], [3, 1], [4, 2]])
+    # a turn of 2π is no change, and every frame is its own first neighbour even when poses repeat
+    turned = bend.copy()
+    turned[1, 0, 0] += 2 * np.pi
+    np.testing.assert_array_equal(pose_neighbours(turned, 2), near)
+    assert (pose_neighbours(np.zeros((3, 1, 3)), 2)[:, 0] == [0, 1, 2]).all()
+    assert pose_neighbours(bend, 0).shape == (5, 5) and pose_neighbours(bend, 9).shape == (5, 5)
 
 
 def test_a_thickness_the_frames_disagree_on_pulls_less(flat_setup):

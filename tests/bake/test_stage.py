@@ -317,17 +317,19 @@ def test_the_alignment_on_local_workers_is_the_inline_alignment(tiny_capture, tm
     assert all(s["pose_change_deg"] > 0 for s in moved.values())
 
 
+@pytest.mark.parametrize("neighbours", [0, 2])
 def test_the_thickness_reference_is_the_frames_mean_offset_from_the_second_round_on(
-    tiny_capture, tmp_path, monkeypatch
+    tiny_capture, tmp_path, monkeypatch, neighbours
 ):
+    """Of every frame (``neighbours`` 0), or of each frame's and its closest pose's."""
     from avh.bake import aligned
-    from avh.bake.align import AlignConfig, thickness_reference
+    from avh.bake.align import AlignConfig, pose_neighbours, thickness_reference
 
     calls = []
 
     def recorded(*args, **kwargs):
         out = align_frame(*args, **kwargs)
-        calls.append((args[-1], args[6].kappa, out[2]))  # thickness, κ, the offsets returned
+        calls.append((args[2].pose, args[-1], args[6].kappa, out[2]))  # pose, thickness, κ, offsets
         return out
 
     align_frame = aligned.align_frame
@@ -335,18 +337,21 @@ def test_the_thickness_reference_is_the_frames_mean_offset_from_the_second_round
     config = BakeStageConfig(
         tiny_capture[0],
         tmp_path,
-        frames=[0, 1],
+        frames=[0, 1, 2],
         align="pose",
         bake=BakeConfig(resolution=32),
-        alignment=AlignConfig(rounds=2, iterations=2, texels=300),
+        alignment=AlignConfig(rounds=2, iterations=2, texels=300, neighbours=neighbours),
     )
     run(config)
-    first, second = calls[:2], calls[2:]
-    assert len(second) == 2 and all(thickness is None for thickness, *_ in first)
-    expected = thickness_reference([offset for *_, offset in first], [kappa for _, kappa, _ in first])
-    for thickness, *_ in second:
+    first, second = calls[:3], calls[3:]
+    assert len(second) == 3 and all(thickness is None for _, thickness, *_ in first)
+    near = pose_neighbours(np.stack([pose for pose, *_ in first]), neighbours)
+    assert near.shape == (3, neighbours or 3)
+    for (_, thickness, *_), group in zip(second, near, strict=True):
+        offsets, kappas = [first[i][3] for i in sorted(group)], [first[i][2] for i in sorted(group)]
+        expected = thickness_reference(offsets, kappas)
         np.testing.assert_allclose(thickness, expected)
-    assert np.isfinite(expected).all(axis=1).mean() > 0.5  # the texels some frame sees
+        assert np.isfinite(expected).all(axis=1).mean() > 0.5  # the texels some frame sees
 
 
 def test_the_alignments_scan_store_reads_each_scan_once_within_its_budget(tiny_capture, monkeypatch):

@@ -16,15 +16,17 @@ where c is the scan's colour at the closest scan point q_k of x_k (m_k the scan'
 reference (the κ-weighted mean of the frames' colours at the sample), ρ a Cauchy kernel. The second term
 keeps the body on the scan. The third, the thickness, puts on the scan (q'_k, m'_k: y_k's closest scan
 point and its normal) the point y_k that lies d_k from p_k but with its part along n_k replaced by the
-frames' κ-weighted mean offset δ̄_k = mean n_k · (x_k − p_k): a frame whose body sits elsewhere under
-the clothes than the others' sees the thickness differ. s_k is the offsets' spread over the frames:
-where the clothes move with the pose (folds, a hem that rides up), the offset varies and pulls less, so
-that the joints do not bend to iron the folds out. The colour's gradient along the scan comes from
-the scan's texture atlas (central differences ``step`` apart along the surface, taken in the atlas
-through the UV map of the scan triangle: no further closest-point queries) or, for a scan coloured per
-vertex, from its linear colours on the triangle. The references are estimated again from the aligned
-frames (:func:`reference`) in each of the ``rounds``; the thickness from the second round on, once the
-colours have brought large twists back (it holds the surface where it is and would slow that down).
+frames' κ-weighted mean offset δ̄_k = mean n_k · (x_k − p_k): a frame whose body sits elsewhere under the
+clothes than the others' sees the thickness differ. The frames are those of the poses closest to this
+frame's (:func:`pose_neighbours`), and s_k is the offsets' spread over them: the clothes move with the
+pose (folds, a hem that rides up), and a reference of similar poses follows them where one of all the
+frames would make the joints bend to iron the folds out; where the offset still varies, it pulls less.
+The colour's gradient along the scan comes from the scan's texture atlas (central differences ``step``
+apart along the surface, taken in the atlas through the UV map of the scan triangle: no further
+closest-point queries) or, for a scan coloured per vertex, from its linear colours on the triangle. The
+references are estimated again from the aligned frames (:func:`reference`) in each of the ``rounds``; the
+thickness from the second round on, once the colours have brought large twists back (it holds the surface
+where it is and would slow that down).
 """
 
 from __future__ import annotations
@@ -69,6 +71,10 @@ class AlignConfig:
     offset varies by s from frame to frame (folds that move with the pose) gets √(σ_t² + s²)."""
     thickness_weight: float = 3.0
     """w_t: weight of the thickness term, from the second round on (0: off)."""
+    neighbours: int = 12
+    """Each frame's thickness reference (δ̄, s) is made of the offsets of this many frames of the closest
+    poses, itself among them (0: of all frames): the clothes' thickness in a pose is what similar poses
+    show."""
     pose_sigma_deg: float = 1.0
     """σ_p: scale (degrees) of the prior on each joint's rotation change."""
     pose_weight: float = 0.001
@@ -84,7 +90,14 @@ class AlignConfig:
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.at_least(
-            self, 0, "rounds", "geometry_weight", "thickness_weight", "pose_weight", "scan_memory_mb"
+            self,
+            0,
+            "rounds",
+            "geometry_weight",
+            "thickness_weight",
+            "neighbours",
+            "pose_weight",
+            "scan_memory_mb",
         )
         checks.at_least(self, 1, "iterations", "texels")
         checks.positive(self, "colour_scale", "geometry_scale", "thickness_scale", "pose_sigma_deg", "step")
@@ -187,6 +200,16 @@ def _skew_columns(points: np.ndarray) -> np.ndarray:
 
 
 @dataclass
+class _Thickness:
+    """Where the thickness term puts the scan, and how firmly."""
+
+    anchor: np.ndarray
+    """(K, 3) y_k − p_k."""
+    scale: np.ndarray
+    """(K,) the residuals' scales √(σ_t² + s_k²)."""
+
+
+@dataclass
 class _Problem:
     """One frame's linearised texel points: x(Δ) = p + A Δ + d, Δ = (Δθ, ω, τ)."""
 
@@ -198,10 +221,8 @@ class _Problem:
     """(K,) κ, normalised to sum 1."""
     target: np.ndarray
     n_pose: int
-    anchor: np.ndarray | None
-    """(K, 3) y_k − p_k, where the thickness term puts the scan (None: no thickness term)."""
-    spread: np.ndarray | None
-    """(K,) the thickness residuals' scales √(σ_t² + s_k²)."""
+    thickness: _Thickness | None
+    """None: no thickness term."""
 
     def points(self, delta: np.ndarray) -> np.ndarray:
         return self.p + self.jacobian @ delta + self.d
@@ -216,8 +237,7 @@ def _problem(
     displacement: np.ndarray,
     weight: np.ndarray,
     target: np.ndarray,
-    anchor: np.ndarray | None,
-    spread: np.ndarray | None,
+    thickness: _Thickness | None,
 ) -> _Problem:
     rest, jac = linearize(
         body,
@@ -232,7 +252,7 @@ def _problem(
     jp = np.asarray(m @ jac.numpy().reshape(len(rest), -1), np.float64).reshape(len(rows), 3, n_pose)
     rigid = np.concatenate([_skew_columns(p), np.broadcast_to(np.eye(3), (len(rows), 3, 3))], axis=2)
     jacobian = np.concatenate([jp, rigid], axis=2)
-    return _Problem(p, jacobian, displacement, weight / weight.sum(), target, n_pose, anchor, spread)
+    return _Problem(p, jacobian, displacement, weight / weight.sum(), target, n_pose, thickness)
 
 
 @dataclass
@@ -252,7 +272,7 @@ class _State:
     thickness_robust: np.ndarray
     """(K,) their Cauchy kernel's weights (times κ and w_t)."""
     thickness_normal: np.ndarray
-    """(K, 3) m'_k."""
+    """(K, 3) m'_k over the residuals' scales."""
 
 
 def _state(problem: _Problem, colours: ScanColours, delta: np.ndarray, config: AlignConfig) -> _State:
@@ -266,12 +286,12 @@ def _state(problem: _Problem, colours: ScanColours, delta: np.ndarray, config: A
     prior = config.pose_weight * (pose**2).sum() / np.radians(config.pose_sigma_deg) ** 2
     energy = float((w * np.log1p(s2)).sum() + config.geometry_weight * (w * geo * geo).sum() + prior)
     thick, thick_normal = np.zeros(len(x)), np.zeros_like(x)
-    if problem.anchor is not None and problem.spread is not None:
-        y = problem.p + problem.jacobian @ delta + problem.anchor
+    if problem.thickness is not None:
+        y = problem.p + problem.jacobian @ delta + problem.thickness.anchor
         near = colours.engine.closest(y)
         assert near.point is not None
-        thick_normal = near.normal.astype(np.float64)
-        thick = np.einsum("ij,ij->i", thick_normal, y - near.point) / problem.spread
+        thick_normal = near.normal.astype(np.float64) / problem.thickness.scale[:, None]
+        thick = np.einsum("ij,ij->i", thick_normal, y - near.point)
     t2 = thick * thick
     energy += config.thickness_weight * float((w * np.log1p(t2)).sum())
     robust = config.thickness_weight * w / (1.0 + t2)
@@ -296,7 +316,6 @@ def align_pose(
         jg /= config.geometry_scale
         sc = np.repeat(state.robust, 3)
         jt = np.einsum("kj,kjp->kp", state.thickness_normal, problem.jacobian)
-        jt = jt / (problem.spread[:, None] if problem.spread is not None else 1.0)
         wt = state.thickness_robust
         h = (jc * sc[:, None]).T @ jc + (jg * wg[:, None]).T @ jg + (jt * wt[:, None]).T @ jt + np.diag(prior)
         g = (jc * sc[:, None]).T @ (state.residual / config.colour_scale).ravel()
@@ -371,12 +390,12 @@ def align_frame(
     stats: dict[str, float] = {"texels": float(len(use))}
     delta = np.zeros(3 * len(body.pose_joints) + 6)
     if len(use):
-        anchor = spread = None
+        term = None
         if thickness is not None and config.thickness_weight > 0:
             n = texel_normals(body, shape, fit.pose, texels, rows[use])
             d, (mean, s) = displacement[use], thickness[use].T
             anchor = d + (mean - np.einsum("ij,ij->i", n, d))[:, None] * n
-            spread = np.sqrt(config.thickness_scale**2 + s * s)
+            term = _Thickness(anchor, np.sqrt(config.thickness_scale**2 + s * s))
         problem = _problem(
             body,
             shape,
@@ -386,8 +405,7 @@ def align_frame(
             displacement[use],
             kappa[use],
             reference[use],
-            anchor,
-            spread,
+            term,
         )
         delta, found = align_pose(problem, colours, config)
         stats |= found
@@ -417,6 +435,17 @@ def thickness_reference(offsets: list[np.ndarray], weights: list[np.ndarray]) ->
     moments = reference([np.stack([o, o * o], axis=1) for o in offsets], weights)
     mean = moments[:, 0]
     return np.stack([mean, np.sqrt(np.maximum(moments[:, 1] - mean * mean, 0.0))], axis=1)
+
+
+def pose_neighbours(poses: np.ndarray, count: int) -> np.ndarray:
+    """(F, min(count, F)) for each of F poses (F, J, 3, axis-angle) the rows of the ``count`` closest
+    (each itself first), by the chordal distance of the joints' rotations; ``count`` 0: all of them."""
+    rotations = roma.rotvec_to_rotmat(torch.as_tensor(np.asarray(poses, np.float64)))
+    flat = rotations.reshape(len(poses), 9 * np.shape(poses)[1]).numpy()
+    distance = ((flat[:, None] - flat[None]) ** 2).sum(axis=2)
+    np.fill_diagonal(distance, -1.0)
+    order = np.argsort(distance, axis=1, kind="stable")
+    return order[:, : count or len(poses)]
 
 
 def reference(colours: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:

@@ -7,8 +7,9 @@ OUT/                the bake with the aligned fits (as ``avh bake`` writes it)
 ```
 
 The first bake gives each frame's confidence and displacement; the reference texture is the κ-weighted
-mean of the frames' colours seen at the body's texels, estimated again after each round of alignment
-(:mod:`avh.bake.align`); the last bake uses the aligned fits, a fits folder like any other. The
+mean of the frames' colours seen at the body's texels, and each frame's reference thickness that of the
+offsets of the frames of the closest poses (``neighbours``), estimated again after each round of
+alignment (:mod:`avh.bake.align`); the last bake uses the aligned fits, a fits folder like any other. The
 alignment is deterministic, so a rerun finds the same fits and the second bake's finished frames are
 kept.
 """
@@ -26,7 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from avh.bake.align import AlignConfig, Seen, align_frame, reference, sample, thickness_reference
+from avh.bake.align import (
+    AlignConfig,
+    Seen,
+    align_frame,
+    pose_neighbours,
+    reference,
+    sample,
+    thickness_reference,
+)
 from avh.bake.maps import read_maps
 from avh.bake.stage import (
     ALIGNED_FITS,
@@ -150,10 +159,18 @@ def align_frames(
     # a scan is kept only for a later round
     scans = ScanStore(baker.capture.scans, config.scan_memory_mb * 1e6 if config.rounds > 1 else 0)
     args = (baker.capture.root, baker.out, baker.config, baker.fits, baker.retry_failed)
+    # each frame's thickness reference: the frames of the closest poses (in frame order, as the sums go)
+    poses = np.stack([fits[f].pose for f in frames]) if frames else np.zeros((0, 0, 3))
+    groups = [sorted(near) for near in pose_neighbours(poses, config.neighbours)]
     for k in range(config.rounds if frames else 0):  # no good frame: nothing to align
         ref = reference([colours[f] for f in frames], weights)
-        thickness = thickness_reference([offsets[f] for f in frames], weights) if offsets else None
-        tasks = [_Task(f, fits[f], seen[f], rows, ref, config, thickness) for f in frames]
+        thickness = [
+            thickness_reference([offsets[frames[i]] for i in g], [weights[i] for i in g]) if offsets else None
+            for g in groups
+        ]
+        tasks = [
+            _Task(f, fits[f], seen[f], rows, ref, config, t) for f, t in zip(frames, thickness, strict=True)
+        ]
         inline = functools.partial(_align, baker, scans)
         for task, (fit, colour, offset, frame_stats) in map_frames(
             _align_in_worker, tasks, executor, init_worker, args, inline=inline
