@@ -71,7 +71,7 @@ class AlignConfig:
     offset varies by s from frame to frame (folds that move with the pose) gets √(σ_t² + s²)."""
     thickness_weight: float = 3.0
     """w_t: weight of the thickness term, from the second round on (0: off)."""
-    neighbours: int = 12
+    neighbours: int = 24
     """Each frame's thickness reference (δ̄, s) is made of the offsets of this many frames of the closest
     poses, itself among them (0: of all frames): the clothes' thickness in a pose is what similar poses
     show."""
