@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import roma
 import torch
+from scipy.spatial.distance import cdist
 
 from avh import checks
 from avh.body import BodyModel
@@ -442,7 +443,7 @@ def pose_neighbours(poses: np.ndarray, count: int) -> np.ndarray:
     (each itself first), by the chordal distance of the joints' rotations; ``count`` 0: all of them."""
     rotations = roma.rotvec_to_rotmat(torch.as_tensor(np.asarray(poses, np.float64)))
     flat = rotations.reshape(len(poses), 9 * np.shape(poses)[1]).numpy()
-    distance = ((flat[:, None] - flat[None]) ** 2).sum(axis=2)
+    distance = cdist(flat, flat, "sqeuclidean")  # (F, F): a long capture's frames, no (F, F, 9J)
     np.fill_diagonal(distance, -1.0)
     order = np.argsort(distance, axis=1, kind="stable")
     return order[:, : count or len(poses)]
