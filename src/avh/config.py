@@ -6,7 +6,10 @@ fc 32, latent 1024, 500 epochs); ``cpu`` trades resolution, network size and epo
 pipeline runs in minutes on two CPU cores; its network predicts offsets from the training frames' mean
 maps (``base="mean"``), which at this size is worth ~9 dB on held-out frames, and codes the pose locally
 (``pose="local"``), which cuts its displacement error on new poses beyond the training poses' reach from
-2.70 to 2.48 mm at the same texture PSNR (benchmarks/RESULTS.md).
+2.70 to 2.48 mm at the same texture PSNR. Its 60 training frames are chosen from a capture of 36 seconds:
+poses to learn from are what the network lacks on new poses (a 12-second capture gave it a fifth of the
+lead over the mean maps on them), while the paper's 100 frames add little at this size for 40% more time
+(benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256, "base": "mean", "pose": "local"},
         "train": {"epochs": 150, "batch_size": 8, "lr": 0.00131, "gamma": 0.99},
         "select": {"train": 60, "val": 10, "gap": 3},
-        "capture": {"frames": 300, "atlas_res": 1024, "triangles": 40_000},
+        "capture": {"frames": 900, "atlas_res": 1024, "triangles": 40_000},
     },
 }
 
