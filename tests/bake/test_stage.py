@@ -261,11 +261,18 @@ def _maps_digest(out, frames, resolution):
 
 
 def test_align_none_bakes_the_papers_maps_to_the_bit(tiny_capture, tmp_path):
+    """``--align none`` is the paper's bake: bit for bit the maps the alignment starts from. (A stored
+    digest of them held on one CPU only: the libraries' floating point follows the CPU.)"""
+    from avh.bake.align import AlignConfig
+
     capture, _ = tiny_capture
-    run(BakeStageConfig(capture, tmp_path, frames=[0, 1], align="none", bake=BakeConfig(resolution=64)))
-    # the digest of these maps as main baked them before the alignment existed (a02a248: 43fff8bb842d6bdc),
-    # but for the matches beyond the distance clip, inpainted since (test_frame.py)
-    assert _maps_digest(tmp_path, [0, 1], 64) == "234191afb2d54087"
+    bake = BakeConfig(resolution=64)
+    run(BakeStageConfig(capture, tmp_path / "none", frames=[0, 1], align="none", bake=bake))
+    cheap = AlignConfig(rounds=1, iterations=3, texels=500)
+    run(BakeStageConfig(capture, tmp_path / "pose", frames=[0, 1], align="pose", bake=bake, alignment=cheap))
+    papers = _maps_digest(tmp_path / "none", [0, 1], 64)
+    assert papers == _maps_digest(tmp_path / "pose" / "unaligned", [0, 1], 64)
+    assert papers != _maps_digest(tmp_path / "pose", [0, 1], 64)  # the aligned fits bake other maps
 
 
 def test_align_pose_bakes_again_with_the_aligned_fits(tiny_capture, tmp_path):
