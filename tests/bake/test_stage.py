@@ -260,41 +260,42 @@ def _maps_digest(out, frames, resolution):
     return h.hexdigest()[:16]
 
 
-def test_align_none_bakes_the_papers_maps_to_the_bit(tiny_capture, tmp_path):
-    """``--align none`` is the paper's bake: bit for bit the maps the alignment starts from. (A stored
-    digest of them held on one CPU only: the libraries' floating point follows the CPU.)"""
+@pytest.fixture(scope="module")
+def aligned(tiny_capture, tmp_path_factory):
+    """Frames 0 and 1 baked with ``--align pose`` (one cheap round): the config and its folder."""
     from avh.bake.align import AlignConfig
 
     capture, _ = tiny_capture
-    bake = BakeConfig(resolution=64)
-    run(BakeStageConfig(capture, tmp_path / "none", frames=[0, 1], align="none", bake=bake))
-    cheap = AlignConfig(rounds=1, iterations=3, texels=500)
-    run(BakeStageConfig(capture, tmp_path / "pose", frames=[0, 1], align="pose", bake=bake, alignment=cheap))
-    papers = _maps_digest(tmp_path / "none", [0, 1], 64)
-    assert papers == _maps_digest(tmp_path / "pose" / "unaligned", [0, 1], 64)
-    assert papers != _maps_digest(tmp_path / "pose", [0, 1], 64)  # the aligned fits bake other maps
-
-
-def test_align_pose_bakes_again_with_the_aligned_fits(tiny_capture, tmp_path):
-    from avh.bake.align import AlignConfig
-
-    capture, _ = tiny_capture
+    out = tmp_path_factory.mktemp("aligned")
     config = BakeStageConfig(
         capture,
-        tmp_path,
+        out,
         frames=[0, 1],
         align="pose",
         bake=BakeConfig(resolution=64),
         alignment=AlignConfig(rounds=1, iterations=3, texels=500),
     )
-    summary = run(config)
-    assert summary.fits == str(tmp_path / "aligned_fits") and not summary.failed
-    aligned = json.loads((tmp_path / "aligned_fits" / "align.json").read_text())["frames"]
-    assert set(aligned) == {"000000", "000001"}
-    assert all(s["energy_after"] <= s["energy_before"] for s in aligned.values())
-    assert (tmp_path / "unaligned" / "bake.json").is_file() and (
-        tmp_path / "aligned_fits" / "shape.json"
-    ).is_file()
+    return config, run(config)
+
+
+def test_align_none_bakes_the_papers_maps_to_the_bit(aligned, tmp_path):
+    """``--align none`` is the paper's bake: bit for bit the maps the alignment starts from. (A stored
+    digest of them held on one CPU only: the libraries' floating point follows the CPU.)"""
+    config, _ = aligned
+    run(dataclasses.replace(config, out=tmp_path, align="none"))
+    papers = _maps_digest(tmp_path, [0, 1], 64)
+    assert papers == _maps_digest(config.out / "unaligned", [0, 1], 64)
+    assert papers != _maps_digest(config.out, [0, 1], 64)  # the aligned fits bake other maps
+
+
+def test_align_pose_bakes_again_with_the_aligned_fits(aligned):
+    config, summary = aligned
+    out = config.out
+    assert summary.fits == str(out / "aligned_fits") and not summary.failed
+    aligned_frames = json.loads((out / "aligned_fits" / "align.json").read_text())["frames"]
+    assert set(aligned_frames) == {"000000", "000001"}
+    assert all(s["energy_after"] <= s["energy_before"] for s in aligned_frames.values())
+    assert (out / "unaligned" / "bake.json").is_file() and (out / "aligned_fits" / "shape.json").is_file()
     with pytest.raises(
         AvhError, match="other settings|settings"
     ):  # the folder keeps the aligned bake's settings
