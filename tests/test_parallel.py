@@ -43,14 +43,16 @@ def test_a_session_keeps_the_local_workers_of_one_initializer_for_every_map():
     config = ExecutorConfig(workers=2)
     with parallel.session(config):
         first = dict(map_frames(_work, range(4), config, _init, (100,)))
+        (pool,) = parallel._local_pools[repr(config)].values()
         again = dict(map_frames(_work, range(4), config, _init, (100,)))
+        assert list(parallel._local_pools[repr(config)].values()) == [pool]  # kept, not made again
+        workers = set(pool._processes)  # under load one worker may run all of a map's frames
         other = dict(map_frames(_work, range(4), config, _init, (200,)))
         assert len(parallel._local_pools[repr(config)]) == 1  # the first pool was shut down for it
     assert {r[0] for r in again.values()} == {100, 101, 102, 103}
     assert {r[0] for r in other.values()} == {200, 201, 202, 203}
-    workers = {r[1] for r in first.values()}
-    assert {r[1] for r in again.values()} <= workers  # the same processes, initialised once
-    assert {r[2] for r in again.values()} == {1}
+    assert {r[1] for r in [*first.values(), *again.values()]} <= workers  # the same processes,
+    assert {r[2] for r in again.values()} == {1}  # initialised once
     assert not {r[1] for r in other.values()} & workers  # other arguments: workers of their own
     assert not parallel._local_pools  # the session shut its pool down
     outside = dict(map_frames(_work, range(4), config, _init, (100,)))
