@@ -35,6 +35,7 @@ from torch.utils.data import BatchSampler, DataLoader, DistributedSampler
 
 from avh import checks
 from avh.body import load_body
+from avh.body.base import BodyModel
 from avh.dataset.index import INDEX, read_index
 from avh.errors import AvhError, OptionError
 from avh.model.data import (
@@ -49,6 +50,7 @@ from avh.model.data import (
 from avh.model.distributed import on_main_first, resolve_device, setup, synchronise_batch_norm, teardown
 from avh.model.locality import pose_mask
 from avh.model.losses import avh_loss
+from avh.model.mirror import Mirror, MirroredFrames, body_mirror, with_mirrored
 from avh.model.network import AVHNet, ModelConfig
 from avh.resume import files_digest, open_stage
 from avh.storage import atomic_path, existing_file, read_json, write_json
@@ -94,6 +96,10 @@ class TrainConfig:
     """DataLoader workers, for datasets other than the in-memory MapsDataset."""
     progress: bool = True
     tensorboard: bool = True
+    mirror: bool = False
+    """Also train on every training frame mirrored left–right, its change from the mean maps carried to
+    the other side (:mod:`avh.model.mirror`; beyond the paper): bends that the capture shows on one side
+    only are learned on both. Needs the body model the dataset names."""
 
     def __post_init__(self) -> None:
         checks.finite(self)
@@ -261,18 +267,22 @@ def train(
     dataset_path: str | None = None,
     force: bool = False,
     pose_mask: torch.Tensor | None = None,
+    mirror: Mirror | None = None,
 ) -> TrainResult:
     """Train an :class:`AVHNet` on ``train_data``, validating on ``val_data`` every epoch, into ``out``:
     afresh (a folder holding a run with other settings is refused unless ``force``: it starts over), or,
     with ``resume``, from the run's last checkpoint. Training stops at an epoch whose loss is not
     finite. ``pose_mask``: which joints each cuboid cell sees, for ``pose="local"``
-    (:func:`avh.model.locality.pose_mask`)."""
+    (:func:`avh.model.locality.pose_mask`); ``mirror``: the body's, for ``config.mirror``
+    (:func:`avh.model.mirror.body_mirror`)."""
     out = Path(out)
     proc = setup(config.device)
     if config.batch_size % proc.world:
         raise AvhError(f"batch size {config.batch_size} is not divisible by the {proc.world} processes")
     for name, data in (("training", train_data), ("validation", val_data)):
         check_finite(data, name)
+    if config.mirror and mirror is None:
+        raise AvhError("training on mirrored frames (--mirror) needs the body's mirror")
     settings = train_settings(model_config, config, dataset_path)
     with contextlib.ExitStack() as stack:
         stack.callback(teardown, proc)
@@ -288,7 +298,7 @@ def train(
             record = {"model": dataclasses.asdict(model_config), "train": dataclasses.asdict(config)}
             write_json(out / "config.json", record | {"dataset": dataset_path})
         last = last_path if resume else None
-        return _train(train_data, val_data, model_config, config, out, proc, last, stack, pose_mask)
+        return _train(train_data, val_data, model_config, config, out, proc, last, stack, pose_mask, mirror)
 
 
 def _train(
@@ -301,19 +311,21 @@ def _train(
     last_path: Path | None,
     stack: contextlib.ExitStack,
     pose_mask: torch.Tensor | None,
+    mirror: Mirror | None,
 ) -> TrainResult:
     """The epochs of :func:`train` (``last_path``: the checkpoint to resume from); ``stack`` closes what
-    they open."""
+    they open. The network's base maps are those of the training frames themselves, not mirrored."""
     rt = runtime(config, proc.device)
     last = out / "checkpoints" / "last.pt"
     session = _open_session(train_data, model_config, config, proc, rt, last_path, pose_mask)
     state = session.state
-    n_train, n_val = len(train_data), len(val_data)
+    frames = with_mirrored(train_data, mirror) if config.mirror and mirror is not None else train_data
+    n_train, n_val = len(frames), len(val_data)
     sampler: DistributedSampler[int] = DistributedSampler(
-        train_data, num_replicas=proc.world, rank=proc.rank, shuffle=True, seed=config.seed
+        frames, num_replicas=proc.world, rank=proc.rank, shuffle=True, seed=config.seed
     )
     batches = BatchSampler(sampler, config.batch_size // proc.world, drop_last=False)
-    fetch_train = _fetcher(train_data, batches, proc.device, config.num_workers)
+    fetch_train = _fetcher(frames, batches, proc.device, config.num_workers)
     val_batches = list(BatchSampler(range(n_val), config.batch_size, drop_last=False))
     fetch_val = _fetcher(val_data, val_batches, proc.device, config.num_workers)
 
@@ -385,23 +397,38 @@ def run(config: TrainStageConfig) -> TrainResult:
             data.check()
     model_config = dataclasses.replace(model_config, n_joints=train_data.n_joints)
     mask = dataset_pose_mask(config.dataset, model_config) if model_config.pose == "local" else None
+    mirror = dataset_mirror(config.dataset, model_config) if config.train.mirror else None
     dataset = str(Path(config.dataset).resolve())
     out, resume, force = config.out, config.resume, config.force
-    return train(train_data, val_data, model_config, config.train, out, resume, dataset, force, mask)
+    return train(train_data, val_data, model_config, config.train, out, resume, dataset, force, mask, mirror)
 
 
-def dataset_pose_mask(dataset: str | os.PathLike, model_config: ModelConfig) -> torch.Tensor:
-    """The pose mask of a ``pose="local"`` network on ``dataset``, from the body model its index names."""
+def dataset_body(dataset: str | os.PathLike, model_config: ModelConfig, needs: str) -> BodyModel:
+    """The body model that ``dataset``'s index names, which ``needs`` (what asks, for the error)."""
     path = Path(dataset) / INDEX
     index = read_index(dataset)
     if index.body_model is None:
-        raise AvhError(f"{path}: names no body model, which local pose conditioning (--pose local) needs")
+        raise AvhError(f"{path}: names no body model, which {needs} needs")
     body = load_body(index.body_model)
     if len(body.pose_joints) != model_config.n_joints:
         raise AvhError(
             f"{path}: {model_config.n_joints} joints per pose, the {body.name} body {len(body.pose_joints)}"
         )
+    return body
+
+
+def dataset_pose_mask(dataset: str | os.PathLike, model_config: ModelConfig) -> torch.Tensor:
+    """The pose mask of a ``pose="local"`` network on ``dataset``, from the body model its index names."""
+    body = dataset_body(dataset, model_config, "local pose conditioning (--pose local)")
     return torch.from_numpy(pose_mask(body, model_config.fc, model_config.pose_rings))
+
+
+def dataset_mirror(dataset: str | os.PathLike, model_config: ModelConfig) -> Mirror:
+    """The mirror (:func:`~avh.model.mirror.body_mirror`) of the body that ``dataset``'s displacements
+    are offsets from, at the model's resolution."""
+    body = dataset_body(dataset, model_config, "training on mirrored frames (--mirror)")
+    shape = read_index(dataset).shape
+    return body_mirror(body, body.default_shape() if shape is None else shape, model_config.resolution)
 
 
 def run_dataset(run: str | os.PathLike) -> Path:
@@ -448,7 +475,7 @@ def evaluate_loss(network: nn.Module, fetch, n: int, rt: Runtime) -> list[float]
     return (sums / n).tolist()
 
 
-def _fetcher(data: Frames, batches, device: torch.device, num_workers: int):
+def _fetcher(data: Frames | MirroredFrames, batches, device: torch.device, num_workers: int):
     """A callable that yields the batches of ``batches`` (index lists) as dicts of tensors on ``device``."""
     if isinstance(data, MapsDataset):
         on_device = data.to(device)

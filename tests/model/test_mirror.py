@@ -1,0 +1,143 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial import cKDTree
+from typer.testing import CliRunner
+
+from avh.body import load_body
+from avh.body.fit import posed_root
+from avh.cli import app
+from avh.geometry.uv import texel_map
+from avh.model.data import (
+    MapsDataset,
+    average_maps,
+    downsample,
+    open_dataset,
+    open_frames,
+    smooth_splits,
+    write_dataset,
+)
+from avh.model.mirror import body_mirror, mirror_batch, twin_joints, with_mirrored
+from avh.model.train import load_model
+
+RES = 64
+
+
+@pytest.fixture(scope="module")
+def anny():
+    return load_body("anny")
+
+
+@pytest.fixture(scope="module")
+def mirror(anny):
+    return body_mirror(anny, anny.default_shape(), RES)
+
+
+def test_twins_swap_the_sides_and_keep_the_median_joints(anny):
+    twins = twin_joints(anny)
+    names = anny.pose_joints
+    assert names[twins[names.index("lowerarm_l")]] == "lowerarm_r"
+    assert names[twins[names.index("thigh_r")]] == "thigh_l"
+    assert names[twins[names.index("spine_02")]] == "spine_02"
+    assert (twins[twins] == np.arange(len(names))).all()
+
+
+def test_a_mirrored_pose_poses_the_mirror_image_of_the_body(anny, mirror):
+    shape = anny.default_shape()
+    rest = posed_root(anny, shape, np.zeros((23, 3), np.float32))
+    flip = np.array([-1.0, 1.0, 1.0], np.float32)
+    assert mirror.axis == 0  # anny's left is +X
+    distance, twin = cKDTree(rest).query(rest * flip)
+    assert distance.max() < 1e-4  # the rest body is symmetric: each vertex has a twin
+    pose = torch.from_numpy(np.random.default_rng(3).normal(0, 0.4, (1, 23, 3)).astype(np.float32))
+    posed = posed_root(anny, shape, pose.numpy()[0])
+    mirrored = posed_root(anny, shape, mirror.pose(pose).numpy()[0])
+    error = np.linalg.norm(mirrored[twin] - posed * flip, axis=1)  # anny's skinning is nearly symmetric
+    assert np.median(error) < 1e-5 and error.mean() < 5e-4 and np.percentile(error, 99) < 0.005
+    asymmetry = np.linalg.norm(posed[twin] - posed * flip, axis=1)  # the pose itself is far from symmetric
+    assert asymmetry.mean() > 0.05
+    assert torch.equal(mirror.pose(mirror.pose(pose)), pose)
+
+
+def test_each_texel_has_its_mirror_texel_and_the_mirror_of_that_is_itself(mirror):
+    found = mirror.found[0].flatten()
+    source = mirror.source
+    assert found.float().mean() > 0.5  # of the whole square; the layout covers ~60% of it
+    back = source[source[found]]
+    here = torch.nonzero(found)[:, 0]
+    rows, cols = (back // RES - here // RES).abs(), (back % RES - here % RES).abs()
+    assert ((rows <= 1) & (cols <= 1)).float().mean() > 0.97
+
+
+def _performer_frame(anny, texels, rest, pose):
+    """Maps of a left–right symmetric performer whose shirt carries a one-sided print: the pose changes
+    texture and displacement by the skinning-weighted bend of the texel's joints; the print (on the body's
+    left only) and a lateral displacement odd in x do not depend on the pose."""
+    weights = texels.image(texels.sample(anny.skinning_weights[:, 1:]))
+    points = texels.image(texels.sample(rest))
+    bend = (weights * np.linalg.norm(pose, axis=1)).sum(-1)
+    valid = texels.valid
+    printed = (points[..., 0] > 0.05) & (points[..., 2] > 0.3)  # the body's left, above the hips
+    texture = np.stack([0.3 + 0.2 * printed + 0.3 * bend, 0.5 - 0.2 * bend, 0.4 + 0.1 * printed], 0)
+    displacement = np.stack([0.02 * bend * points[..., 0], 0.003 * bend, 0.002 * printed], 0)
+    keep = valid[None].astype(np.float32)
+    return texture * keep, displacement * keep, valid
+
+
+def test_a_mirrored_frame_is_the_symmetric_performers_frame_in_the_mirrored_pose(anny, mirror):
+    texels = texel_map(anny.uv, anny.uv_faces, anny.faces, anny.n_vertices, RES, anny.valid_faces)
+    rest = posed_root(anny, anny.default_shape(), np.zeros((23, 3), np.float32))
+    rng = np.random.default_rng(7)
+    poses = torch.from_numpy(rng.normal(0, 0.5, (2, 23, 3)).astype(np.float32))
+    poses = torch.cat([poses, mirror.pose(poses)])  # frames in mirrored pairs: a symmetric mean change
+    maps = [_performer_frame(anny, texels, rest, p.numpy()) for p in poses]
+    data = MapsDataset(
+        poses,
+        np.stack([m[0] for m in maps]),
+        np.stack([m[1] for m in maps]),
+        np.stack([m[2][None] for m in maps]).astype(np.float32),
+        np.stack([m[2][None] for m in maps]).astype(np.float32),
+        np.stack([m[2][None] for m in maps]),
+    )
+    mirrored = mirror_batch(data.batch([0, 1]), average_maps(data), mirror)
+    assert torch.equal(mirrored["pose"], poses[2:])
+    judged = mirrored["valid"][:, 0]
+    assert judged.float().mean() > 0.5
+    for key, scale in (("texture", 1.0), ("displacement", 1e3)):
+        truth = getattr(data, key)[2:]
+        error = (mirrored[key] - truth).abs().mean(1) * scale
+        change = (truth - getattr(data, key)[:2]).abs().mean(1) * scale  # how far the pose moved it
+        assert error[judged].mean() < 0.1 * change[judged].mean(), key
+    flipped = mirrored["displacement"][:, 0] + data.displacement[2:, 0]  # the lateral component, negated
+    assert (flipped.abs() < data.displacement[2:, 0].abs())[judged].float().mean() < 0.3
+
+
+def test_frames_on_disk_are_mirrored_as_those_in_memory(tmp_path, anny):
+    write_dataset(tmp_path, smooth_splits(3, 1, resolution=16, n_joints=23))
+    small = body_mirror(anny, anny.default_shape(), 16)
+    in_memory = with_mirrored(open_dataset(tmp_path).train, small)
+    on_disk = with_mirrored(open_frames(tmp_path, 16)[0], small)
+    assert len(in_memory) == len(on_disk) == 6
+    for index in (0, 4):
+        for key, value in on_disk[index].items():
+            torch.testing.assert_close(in_memory[index][key], value, atol=1 / 255, rtol=0, msg=key)
+
+
+def test_training_on_mirrored_frames_keeps_the_real_frames_mean_as_base(tmp_path):
+    root = tmp_path / "ds"
+    write_dataset(root, smooth_splits(4, 2, resolution=16, n_joints=23))
+    index = json.loads((root / "dataset.json").read_text())
+    sizes = ["--fc", "4", "--latent", "16", "--resolution", "8", "--device", "cpu", "--epochs", "1"]
+    args = ["train", str(root), "--out", str(tmp_path / "run"), "--base", "mean", "--mirror", *sizes]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2 and "names no body model, which training on mirrored frames" in result.output
+    (root / "dataset.json").write_text(json.dumps(index | {"body_model": "anny"}))
+    result = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    model = load_model(tmp_path / "run" / "best.pt")
+    mean = average_maps(downsample(open_dataset(root).train, 8))
+    torch.testing.assert_close(model.texture_base, mean.texture)
+    log = (tmp_path / "run" / "log.csv").read_text()
+    assert len(log.splitlines()) == 2
