@@ -6,6 +6,7 @@ import torch
 from scipy.spatial import cKDTree
 from typer.testing import CliRunner
 
+import avh.model.mirror as mirror_module
 from avh.body import load_body
 from avh.body.fit import posed_root
 from avh.cli import app
@@ -114,13 +115,14 @@ def test_a_mirrored_frame_is_the_symmetric_performers_frame_in_the_mirrored_pose
     assert (flipped.abs() < data.displacement[2:, 0].abs())[judged].float().mean() < 0.3
 
 
-def test_frames_on_disk_are_mirrored_as_those_in_memory(tmp_path, anny):
+def test_frames_on_disk_are_mirrored_as_those_in_memory(tmp_path, anny, monkeypatch):
+    monkeypatch.setattr(mirror_module, "CHUNK", 2)  # frames in memory are mirrored two at a time
     write_dataset(tmp_path, smooth_splits(3, 1, resolution=16, n_joints=23))
     small = body_mirror(anny, anny.default_shape(), 16)
     in_memory = with_mirrored(open_dataset(tmp_path).train, small)
     on_disk = with_mirrored(open_frames(tmp_path, 16)[0], small)
     assert len(in_memory) == len(on_disk) == 6
-    for index in (0, 4):
+    for index in (0, 4, 5):
         for key, value in on_disk[index].items():
             torch.testing.assert_close(in_memory[index][key], value, atol=1 / 255, rtol=0, msg=key)
 

@@ -23,7 +23,6 @@ import torch
 from torch.utils.data import Dataset
 
 from avh.body.base import BodyModel
-from avh.body.fit import posed_root
 from avh.errors import AvhError
 from avh.geometry.engine import RayEngine
 from avh.geometry.uv import texel_map
@@ -33,6 +32,8 @@ TOLERANCE = 0.005
 """Metres: a texel has a mirror texel where its point's mirror image lies this close to the rest body."""
 SIDES = ("left_", "right_")
 """How SMPL's names (``BodyModel.smpl_names``) tell a joint's side."""
+CHUNK = 16
+"""Frames mirrored at a time in memory (16 frames at 1024² are 0.55 GB as floats)."""
 
 
 @dataclass
@@ -94,10 +95,10 @@ def body_mirror(body: BodyModel, shape: np.ndarray | torch.Tensor, resolution: i
     rest body is reflected in the median plane, and the texel under the closest point of the body there
     is its mirror texel (none where the body is not symmetric to :data:`TOLERANCE`)."""
     twins = twin_joints(body)
-    rest = posed_root(body, shape, np.zeros((len(twins), 3), np.float32))
-    with torch.no_grad():
-        joints = body.forward(torch.zeros(1, len(twins), 3), torch.as_tensor(shape, dtype=torch.float32))
-    axis, centre = lateral_axis(joints.joints[0, 1:].numpy(), twins)
+    with torch.no_grad():  # no global transform: the root frame
+        at_rest = body.forward(torch.zeros(1, len(twins), 3), torch.as_tensor(shape, dtype=torch.float32))
+    rest = at_rest.vertices[0].numpy()
+    axis, centre = lateral_axis(at_rest.joints[0, 1:].numpy(), twins)
     texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, resolution, body.valid_faces)
     points = texels.sample(rest)
     points[:, axis] = 2 * centre - points[:, axis]
@@ -168,7 +169,12 @@ def with_mirrored(data: Frames, mirror: Mirror) -> MapsDataset | MirroredFrames:
         raise AvhError(f"{data.resolution}² maps cannot be mirrored with a {mirror.resolution}² mirror")
     if not isinstance(data, MapsDataset):
         return MirroredFrames(data, mirror)
-    mirrored = mirror_batch(data.batch(range(len(data))), average_maps(data), mirror)
-    if data.texture.dtype == torch.uint8:
-        mirrored["texture"] = (mirrored["texture"] * 255).round().to(torch.uint8)
-    return MapsDataset(*(torch.cat([getattr(data, k), mirrored[k]]) for k in KEYS))
+    mean = average_maps(data)
+    parts: dict[str, list[torch.Tensor]] = {k: [getattr(data, k)] for k in KEYS}
+    for start in range(0, len(data), CHUNK):
+        mirrored = mirror_batch(data.batch(range(start, min(start + CHUNK, len(data)))), mean, mirror)
+        if data.texture.dtype == torch.uint8:
+            mirrored["texture"] = (mirrored["texture"] * 255).round().to(torch.uint8)
+        for key in KEYS:
+            parts[key].append(mirrored[key])
+    return MapsDataset(*(torch.cat(parts[k]) for k in KEYS))
