@@ -1,4 +1,5 @@
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -8,8 +9,10 @@ from typer.testing import CliRunner
 
 import avh.model.mirror as mirror_module
 from avh.body import load_body
+from avh.body.anny import SMPL_JOINTS
 from avh.body.fit import posed_root
 from avh.cli import app
+from avh.errors import AvhError
 from avh.geometry.uv import texel_map
 from avh.model.data import (
     MapsDataset,
@@ -20,7 +23,7 @@ from avh.model.data import (
     smooth_splits,
     write_dataset,
 )
-from avh.model.mirror import body_mirror, mirror_batch, twin_joints, with_mirrored
+from avh.model.mirror import body_mirror, lateral_axis, mirror_batch, twin_joints, with_mirrored
 from avh.model.train import load_model
 
 RES = 64
@@ -143,3 +146,20 @@ def test_training_on_mirrored_frames_keeps_the_real_frames_mean_as_base(tmp_path
     torch.testing.assert_close(model.texture_base, mean.texture)
     log = (tmp_path / "run" / "log.csv").read_text()
     assert len(log.splitlines()) == 2
+
+
+def test_smpl_joints_have_their_twins_across_its_lateral_axis(anny):
+    """SMPL's names, and its axes (Y up, front +Z, the body's left +X): anny's rest joints turned into
+    them, the body moved 0.3 m to its left."""
+    smpl = SimpleNamespace(name="smpl", smpl_names=list(SMPL_JOINTS))
+    twins = twin_joints(smpl)
+    names = SMPL_JOINTS[1:]
+    assert names[twins[names.index("left_elbow")]] == "right_elbow"
+    assert names[twins[names.index("neck")]] == "neck"
+    with torch.no_grad():
+        x, y, z = anny.forward(torch.zeros(1, 23, 3)).joints[0, 1:].numpy().T
+    axis, centre = lateral_axis(np.stack([x + 0.3, z, -y], 1), twins)
+    assert axis == 0 and centre == pytest.approx(0.3, abs=1e-4)
+    one_sided = SimpleNamespace(name="odd", smpl_names=["pelvis", "left_hip", "spine1"])
+    with pytest.raises(AvhError, match="odd body: joint 'left_hip' has no mirror twin 'right_hip'"):
+        twin_joints(one_sided)
