@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 import avh.model.mirror as mirror_module
 from avh.body import load_body
 from avh.body.anny import SMPL_JOINTS
+from avh.body.base import BodyOutput
 from avh.body.fit import posed_root
 from avh.cli import app
 from avh.errors import AvhError
@@ -65,10 +66,11 @@ def test_a_mirrored_pose_poses_the_mirror_image_of_the_body(anny, mirror):
     assert torch.equal(mirror.pose(mirror.pose(pose)), pose)
 
 
-def test_each_texel_has_its_mirror_texel_and_the_mirror_of_that_is_itself(mirror):
+def test_each_texel_has_its_mirror_texel_and_the_mirror_of_that_is_itself(anny, mirror):
     found = mirror.found[0].flatten()
     source = mirror.source
-    assert found.float().mean() > 0.5  # of the whole square; the layout covers ~60% of it
+    layout = texel_map(anny.uv, anny.uv_faces, anny.faces, anny.n_vertices, RES, anny.valid_faces).valid
+    assert found.numpy().reshape(RES, RES)[layout].mean() > 0.95 and not found.numpy()[~layout.ravel()].any()
     back = source[source[found]]
     here = torch.nonzero(found)[:, 0]
     rows, cols = (back // RES - here // RES).abs(), (back % RES - here % RES).abs()
@@ -163,3 +165,23 @@ def test_smpl_joints_have_their_twins_across_its_lateral_axis(anny):
     one_sided = SimpleNamespace(name="odd", smpl_names=["pelvis", "left_hip", "spine1"])
     with pytest.raises(AvhError, match="odd body: joint 'left_hip' has no mirror twin 'right_hip'"):
         twin_joints(one_sided)
+
+
+class _Lopsided:
+    """anny with its left side pushed 3 cm further left: no longer symmetric."""
+
+    def __init__(self, body):
+        self._body = body
+
+    def __getattr__(self, name):
+        return getattr(self._body, name)
+
+    def forward(self, pose, shape=None, **kwargs):
+        out = self._body.forward(pose, shape, **kwargs)
+        vertices = out.vertices + 0.03 * (out.vertices[..., :1] > 0) * torch.tensor([1.0, 0.0, 0.0])
+        return BodyOutput(vertices, out.joints)
+
+
+def test_a_body_that_is_not_symmetric_is_refused(anny):
+    with pytest.raises(AvhError, match=r"anny body: only \d+% of its texels have a mirror texel"):
+        body_mirror(_Lopsided(anny), anny.default_shape(), 32)

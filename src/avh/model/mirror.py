@@ -32,6 +32,8 @@ TOLERANCE = 0.005
 """Metres: a texel has a mirror texel where its point's mirror image lies this close to the rest body."""
 SIDES = ("left_", "right_")
 """How SMPL's names (``BodyModel.smpl_names``) tell a joint's side."""
+MIN_FOUND = 0.9
+"""A body with a mirror texel for fewer of its texels than this is not left–right symmetric: refused."""
 CHUNK = 16
 """Frames mirrored at a time in memory (16 frames at 1024² are 0.55 GB as floats)."""
 
@@ -93,7 +95,8 @@ def lateral_axis(joints: np.ndarray, twins: np.ndarray) -> tuple[int, float]:
 def body_mirror(body: BodyModel, shape: np.ndarray | torch.Tensor, resolution: int) -> Mirror:
     """The mirror of ``body`` (in ``shape``) on its UV layout at ``resolution``: each texel's point on the
     rest body is reflected in the median plane, and the texel under the closest point of the body there
-    is its mirror texel (none where the body is not symmetric to :data:`TOLERANCE`)."""
+    is its mirror texel (none where the body is not symmetric to :data:`TOLERANCE`). A body where fewer
+    than :data:`MIN_FOUND` of the texels have one is refused (:class:`AvhError`)."""
     twins = twin_joints(body)
     with torch.no_grad():  # no global transform: the root frame
         at_rest = body.forward(torch.zeros(1, len(twins), 3), torch.as_tensor(shape, dtype=torch.float32))
@@ -108,6 +111,12 @@ def body_mirror(body: BodyModel, shape: np.ndarray | torch.Tensor, resolution: i
     row = np.clip(((1 - uv[:, 1]) * resolution).astype(np.int64), 0, resolution - 1)
     target = row * resolution + col
     ok = texels.valid.ravel()[target] & (hits.t <= TOLERANCE)
+    if ok.mean() < MIN_FOUND:
+        raise AvhError(
+            f"{body.name} body: only {ok.mean():.0%} of its texels have a mirror texel (their point's mirror "
+            f"image within {TOLERANCE * 1000:.0f} mm of the rest body), so it is not left–right symmetric "
+            "enough to mirror frames on; train without --mirror"
+        )
     source = np.zeros(resolution * resolution, np.int64)
     found = np.zeros(resolution * resolution, bool)
     source[texels.texels[ok]] = target[ok]
