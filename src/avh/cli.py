@@ -118,6 +118,7 @@ def train_cmd(stage: TrainStageConfig, given: dict[str, dict[str, Any]]) -> None
         typer.echo(
             f"{stage.out}: {result.epochs} epochs, final validation loss {result.final_val_loss:.4e}, best "
             f"{result.best_val_loss:.4e} (epoch {result.best_epoch + 1}), {result.seconds / 60:.1f} min"
+            + (f", with {result.mirrored} mirrored frames" if stage.train.mirror else "")
         )
 
 

@@ -10,8 +10,6 @@ from avh.model.evaluate import (
     markdown_table,
     mean_maps,
     nearest_frame,
-    pose_distances,
-    pose_reach,
 )
 from avh.model.network import ModelConfig
 from avh.model.train import load_model, train
@@ -61,16 +59,11 @@ def test_baselines():
     torch.testing.assert_close(displacement[0], expected)
 
 
-def test_pose_reach_and_distances_split_novel_poses():
-    angles = torch.tensor([0.0, 0.1, 0.3])  # neighbours 0.1, 0.1 and 0.2 apart
+def test_subset_keeps_the_frames_asked_for_in_their_order():
     pose = torch.zeros(3, 1, 3)
-    pose[:, 0, 0] = angles
+    pose[:, 0, 0] = torch.tensor([0.0, 0.1, 0.3])
     ones = torch.ones(3, 1, 2, 2)
     maps = torch.rand(3, 3, 2, 2)
-    train_data = MapsDataset(pose, maps, maps * 0.01, ones, ones, ones.bool())
-    step = 2 * math.sin(0.05)  # the sin/cos codes of angles 0.1 apart
-    assert math.isclose(pose_reach(train_data), 2 * math.sin(0.1), rel_tol=1e-5)  # 0.1 → 0.3
-    novel = torch.zeros(2, 1, 3)
-    novel[:, 0, 0] = torch.tensor([0.2, 0.8])  # 0.1 from a training pose; 0.5 from the nearest
-    torch.testing.assert_close(pose_distances(train_data, novel), torch.tensor([step, 2 * math.sin(0.25)]))
-    assert train_data.subset([2, 0]).pose[:, 0, 0].tolist() == pytest.approx([0.3, 0.0])
+    data = MapsDataset(pose, maps, maps * 0.01, ones, ones, ones.bool())
+    assert data.subset([2, 0]).pose[:, 0, 0].tolist() == pytest.approx([0.3, 0.0])
+    torch.testing.assert_close(data.subset([2, 0]).texture, maps[[2, 0]])

@@ -24,7 +24,14 @@ from avh.model.data import (
     smooth_splits,
     write_dataset,
 )
-from avh.model.mirror import body_mirror, lateral_axis, mirror_batch, twin_joints, with_mirrored
+from avh.model.mirror import (
+    body_mirror,
+    lateral_axis,
+    mirror_batch,
+    twin_joints,
+    with_mirrored,
+    worth_mirroring,
+)
 from avh.model.train import load_model
 
 RES = 64
@@ -132,6 +139,21 @@ def test_frames_on_disk_are_mirrored_as_those_in_memory(tmp_path, anny, monkeypa
             torch.testing.assert_close(in_memory[index][key], value, atol=1 / 255, rtol=0, msg=key)
 
 
+def test_a_frame_is_mirrored_only_where_its_mirrored_pose_is_new(mirror):
+    rng = np.random.default_rng(5)
+    waving, pointing = torch.from_numpy(rng.normal(0, 0.5, (2, 1, 23, 3)).astype(np.float32))
+    both_alike = (pointing + mirror.pose(pointing)) / 2  # its own mirror image
+    waving_left = mirror.pose(waving) + torch.from_numpy(rng.normal(0, 0.01, (1, 23, 3)).astype(np.float32))
+    poses = torch.cat([waving, waving_left, pointing, both_alike])
+    ones = torch.ones(4, 1, RES, RES)
+    maps = torch.rand(4, 3, RES, RES)
+    data = MapsDataset(poses, maps, maps * 0.01, ones, ones, ones.bool())
+    assert worth_mirroring(poses, mirror).tolist() == [2]  # the others' mirror images: near training poses
+    mirrored = with_mirrored(data, mirror)
+    assert len(mirrored) == 5
+    torch.testing.assert_close(mirrored.pose[4:], mirror.pose(pointing))
+
+
 def test_training_on_mirrored_frames_keeps_the_real_frames_mean_as_base(tmp_path):
     root = tmp_path / "ds"
     write_dataset(root, smooth_splits(4, 2, resolution=16, n_joints=23))
@@ -143,6 +165,7 @@ def test_training_on_mirrored_frames_keeps_the_real_frames_mean_as_base(tmp_path
     (root / "dataset.json").write_text(json.dumps(index | {"body_model": "anny"}))
     result = CliRunner().invoke(app, args, catch_exceptions=False)
     assert result.exit_code == 0, result.output
+    assert "with 4 mirrored frames" in result.output
     model = load_model(tmp_path / "run" / "best.pt")
     mean = average_maps(downsample(open_dataset(root).train, 8))
     torch.testing.assert_close(model.texture_base, mean.texture)

@@ -39,6 +39,7 @@ from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
 from avh.model.images import ImageEvaluation, ImageJudge
 from avh.model.losses import avh_loss
 from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
+from avh.model.reach import pose_distances, pose_reach
 from avh.model.truth import held_out_frames, novel_dataset, novel_poses, true_poses, truth_dataset
 from avh.parallel import ExecutorConfig
 from avh.render.raycast import Surface, textured
@@ -116,19 +117,6 @@ def evaluate(predict: Predictor, data: MapsDataset, batch_size: int = 8) -> dict
         "psnr_db": 10 * math.log10(1 / mse) if mse > 0 else math.inf,
         "displacement_mm": sums["mm"] / max(sums["n_disp"], 1),
     }
-
-
-def pose_distances(train: MapsDataset, pose: torch.Tensor) -> torch.Tensor:
-    """(N,) distance of each pose (N, J, 3) to the nearest training pose (the nearest-frame metric)."""
-    return torch.cdist(encode_pose(pose), encode_pose(train.pose)).min(1).values
-
-
-def pose_reach(train: MapsDataset) -> float:
-    """How far the training poses reach: the largest distance of a training pose to its nearest other."""
-    codes = encode_pose(train.pose)
-    distances = torch.cdist(codes, codes)
-    distances.fill_diagonal_(math.inf)
-    return distances.min(1).values.max().item() if len(train) > 1 else math.inf
 
 
 def predictors(model: AVHNet, train: MapsDataset) -> dict[str, Predictor]:
@@ -271,7 +259,8 @@ def image_quality(
         poses, _ = novel_poses(oracle, capture, count)
         for pose in poses:
             judge.judge(pose, oracle.surface(pose))
-        near = pose_distances(train, torch.as_tensor(poses, device=train.pose.device)) <= pose_reach(train)
+        poses_at = torch.as_tensor(poses, device=train.pose.device)
+        near = pose_distances(train.pose, poses_at) <= pose_reach(train.pose)
         sets["novel"] = judge.scores()
         for name, chosen in (("within_reach", near), ("beyond_reach", ~near)):
             if chosen.any():
@@ -371,8 +360,8 @@ def against_truth(
     if novel_poses > 0:
         poses, seed = novel_dataset(capture, novel_poses, model.resolution, shape, executor=executor)
         poses = poses.to(where)
-        reach = pose_reach(train)
-        near = pose_distances(train, poses.pose) <= reach
+        reach = pose_reach(train.pose)
+        near = pose_distances(train.pose, poses.pose) <= reach
         novel = {
             "capture": str(capture.root),
             "seed": seed,

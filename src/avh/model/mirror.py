@@ -12,6 +12,10 @@ swapped, each rotation reflected in the body's median plane. Its maps are
 where m(x) is the texel at the mirror image of x's point on the rest body, and S flips a vector's
 lateral component. What is static and one-sided stays on its side; what a pose changes is learned on
 both sides. The mean maps are those of the frames being mirrored (:func:`~avh.model.data.average_maps`).
+
+A frame whose mirrored pose is close to a training pose (one with both arms alike, say) is not mirrored:
+it shows nothing the real frames do not, and would only teach the real frame's one-sided changes on both
+sides (:data:`NEAR`, :func:`worth_mirroring`).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from avh.errors import AvhError
 from avh.geometry.engine import RayEngine
 from avh.geometry.uv import texel_map
 from avh.model.data import KEYS, AverageMaps, Frames, FramesOnDisk, MapsDataset, average_maps
+from avh.model.reach import pose_distances, pose_reach
 
 TOLERANCE = 0.005
 """Metres: a texel has a mirror texel where its point's mirror image lies this close to the rest body."""
@@ -34,6 +39,9 @@ SIDES = ("left_", "right_")
 """How SMPL's names (``BodyModel.smpl_names``) tell a joint's side."""
 MIN_FOUND = 0.9
 """A body with a mirror texel for fewer of its texels than this is not left–right symmetric: refused."""
+NEAR = 0.25
+"""A frame is mirrored only where its mirrored pose lies farther than this share of the training poses'
+reach (:func:`~avh.model.reach.pose_reach`) from every training pose."""
 CHUNK = 16
 """Frames mirrored at a time in memory (16 frames at 1024² are 0.55 GB as floats)."""
 
@@ -153,35 +161,45 @@ def mirror_batch(
     }
 
 
+def worth_mirroring(poses: torch.Tensor, mirror: Mirror) -> torch.Tensor:
+    """(M,) long: which of the frames with these training poses (N, J, 3) to mirror, those whose mirrored
+    pose lies farther than :data:`NEAR` × the poses' reach from every one of them."""
+    far = pose_distances(poses, mirror.pose(poses)) > NEAR * pose_reach(poses)
+    return far.nonzero()[:, 0]
+
+
 class MirroredFrames(Dataset):
-    """Frames read from disk (:class:`~avh.model.data.FramesOnDisk`), then each of them mirrored
-    (:func:`mirror_batch`) when asked for."""
+    """Frames read from disk (:class:`~avh.model.data.FramesOnDisk`), then those worth it mirrored
+    (:func:`worth_mirroring`, :func:`mirror_batch`) when asked for."""
 
     def __init__(self, data: FramesOnDisk, mirror: Mirror) -> None:
         self.data, self.mirror, self.mean = data, mirror, average_maps(data)
         self.resolution, self.n_joints = data.resolution, data.n_joints
+        self.mirrored = worth_mirroring(data.poses, mirror).tolist()
 
     def __len__(self) -> int:
-        return 2 * len(self.data)
+        return len(self.data) + len(self.mirrored)
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        item = self.data[index % len(self.data)]
         if index < len(self.data):
-            return item
+            return self.data[index]
+        item = self.data[self.mirrored[index - len(self.data)]]
         one = {k: v[None] for k, v in item.items()}
         return {k: v[0] for k, v in mirror_batch(one, self.mean, self.mirror).items()}
 
 
 def with_mirrored(data: Frames, mirror: Mirror) -> MapsDataset | MirroredFrames:
-    """``data``'s frames followed by each of them mirrored: in memory for a :class:`MapsDataset`."""
+    """``data``'s frames followed by those worth it mirrored (:func:`worth_mirroring`): in memory for a
+    :class:`MapsDataset`."""
     if data.resolution != mirror.resolution:
         raise AvhError(f"{data.resolution}² maps cannot be mirrored with a {mirror.resolution}² mirror")
     if not isinstance(data, MapsDataset):
         return MirroredFrames(data, mirror)
     mean = average_maps(data)
     parts: dict[str, list[torch.Tensor]] = {k: [getattr(data, k)] for k in KEYS}
-    for start in range(0, len(data), CHUNK):
-        mirrored = mirror_batch(data.batch(range(start, min(start + CHUNK, len(data)))), mean, mirror)
+    rows = worth_mirroring(data.pose, mirror)
+    for start in range(0, len(rows), CHUNK):
+        mirrored = mirror_batch(data.batch(rows[start : start + CHUNK]), mean, mirror)
         if data.texture.dtype == torch.uint8:
             mirrored["texture"] = (mirrored["texture"] * 255).round().to(torch.uint8)
         for key in KEYS:

@@ -97,9 +97,10 @@ class TrainConfig:
     progress: bool = True
     tensorboard: bool = True
     mirror: bool = False
-    """Also train on every training frame mirrored left–right, its change from the mean maps carried to
+    """Also train on the training frames mirrored left–right, their change from the mean maps carried to
     the other side (:mod:`avh.model.mirror`; beyond the paper): bends that the capture shows on one side
-    only are learned on both. Needs the body model the dataset names."""
+    only are learned on both. A frame whose mirrored pose is close to a training pose is not mirrored.
+    Needs the body model the dataset names."""
 
     def __post_init__(self) -> None:
         checks.finite(self)
@@ -151,6 +152,8 @@ class TrainResult:
     best_epoch: int
     seconds: float
     """Training time summed over every session of the run (resumes included)."""
+    mirrored: int = 0
+    """Mirrored frames trained on besides the training frames (``config.mirror``)."""
 
 
 @dataclass
@@ -369,7 +372,8 @@ def _train(
             if bar:
                 bar.epoch_done(epoch, train_losses[0], val[0])
     final = state["log"][-1]["val_loss"] if state["log"] else math.nan
-    return TrainResult(state["epoch"], final, state["best_val"], state["best_epoch"], state["seconds"])
+    best, mirrored = state["best_val"], n_train - len(train_data)
+    return TrainResult(state["epoch"], final, best, state["best_epoch"], state["seconds"], mirrored)
 
 
 def run(config: TrainStageConfig) -> TrainResult:

@@ -358,14 +358,15 @@ def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, 
     from avh.avatar.synthesize import load_run
     from avh.capture.layout import read_capture
     from avh.model.data import downsample, open_dataset
-    from avh.model.evaluate import mean_maps, model_predictor, nearest_frame, pose_distances, pose_reach
+    from avh.model.evaluate import mean_maps, model_predictor, nearest_frame
+    from avh.model.reach import pose_distances, pose_reach
     from avh.model.truth import novel_dataset
     from avh.report.figures import ERROR_SCALE_MM, comparison
 
     loaded = load_run(run)
     train = downsample(open_dataset(dataset).train, loaded.resolution)
     truth, seed = novel_dataset(read_capture(capture_dir), count, loaded.resolution, loaded.shape, seed)
-    distance, reach = pose_distances(train, truth.pose).tolist(), pose_reach(train)
+    distance, reach = pose_distances(train.pose, truth.pose).tolist(), pose_reach(train.pose)
     predictors = {
         "model": model_predictor(loaded.model),
         "nearest frame": nearest_frame(train),
