@@ -163,7 +163,8 @@ def mirror_batch(
 
 def worth_mirroring(poses: torch.Tensor, mirror: Mirror) -> torch.Tensor:
     """(M,) long: which of the frames with these training poses (N, J, 3) to mirror, those whose mirrored
-    pose lies farther than :data:`NEAR` × the poses' reach from every one of them."""
+    pose lies farther than :data:`NEAR` × the poses' reach from every one of them (none of a single frame,
+    whose reach is infinite)."""
     far = pose_distances(poses, mirror.pose(poses)) > NEAR * pose_reach(poses)
     return far.nonzero()[:, 0]
 
