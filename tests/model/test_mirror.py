@@ -129,12 +129,16 @@ def test_a_mirrored_frame_is_the_symmetric_performers_frame_in_the_mirrored_pose
 
 def test_frames_on_disk_are_mirrored_as_those_in_memory(tmp_path, anny, monkeypatch):
     monkeypatch.setattr(mirror_module, "CHUNK", 2)  # frames in memory are mirrored two at a time
-    write_dataset(tmp_path, smooth_splits(3, 1, resolution=16, n_joints=23))
     small = body_mirror(anny, anny.default_shape(), 16)
+    splits = smooth_splits(4, 1, resolution=16, n_joints=23)
+    splits.train.pose[1] = (splits.train.pose[1] + small.pose(splits.train.pose[1:2])[0]) / 2  # not mirrored
+    write_dataset(tmp_path, splits)
     in_memory = with_mirrored(open_dataset(tmp_path).train, small)
     on_disk = with_mirrored(open_frames(tmp_path, 16)[0], small)
-    assert len(in_memory) == len(on_disk) == 6
-    for index in (0, 4, 5):
+    assert len(in_memory) == len(on_disk) == 7
+    torch.testing.assert_close(on_disk[4]["pose"], small.pose(splits.train.pose[[0]])[0])
+    torch.testing.assert_close(on_disk[5]["pose"], small.pose(splits.train.pose[[2]])[0])
+    for index in (0, 4, 5, 6):
         for key, value in on_disk[index].items():
             torch.testing.assert_close(in_memory[index][key], value, atol=1 / 255, rtol=0, msg=key)
 
