@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -36,6 +36,9 @@ from avh.model.train import TrainConfig, TrainStageConfig
 from avh.parallel import ExecutorConfig
 from avh.report.page import ReportConfig
 from avh.synthetic.capture import SynthConfig
+
+if TYPE_CHECKING:
+    from avh.model.sides import Sides
 
 app = typer.Typer(
     cls=AvhGroup,
@@ -347,6 +350,7 @@ def bake_cmd(
     from avh.config import stage_config
     from avh.dataset import build
     from avh.fit.stage import RefinedFits
+    from avh.model.sides import dataset_sides
 
     fits = None
     if refine:
@@ -373,6 +377,19 @@ def bake_cmd(
             f"over the frames the quality filter keeps: coverage {kept['coverage']:.1%}, texture PSNR "
             f"{kept['psnr_confident_db']:.2f} dB, surface error {kept['surface_error_mean_mm']:.2f} mm"
         )
+    if frames == "selected":
+        _echo_sides(dataset_sides(stage.out))
+
+
+def _echo_sides(sides: Sides | None) -> None:
+    """The training poses' one-sided and never bent joints (:mod:`avh.model.sides`), if any."""
+    if sides is not None and (lines := sides.lines()):
+        typer.echo(
+            "the training poses show these bends on one side only, or never: a new pose that makes them "
+            "lies beyond their reach (capture them too; --mirror stands in for the other side's in part)"
+        )
+        for line in lines:
+            typer.echo(f"  {line}")
 
 
 @app.command("select")
@@ -384,10 +401,12 @@ def bake_cmd(
 def select_cmd(stage: SelectStageConfig) -> None:
     """Pick varied training poses by k-means on the fits (no quality filter: see bake --frames selected)."""
     from avh.dataset import selection
+    from avh.model.sides import capture_sides
 
     result = selection.run(stage)
     chosen = result.selection
     typer.echo(f"{stage.out}: {len(chosen.train)} training and {len(chosen.val)} validation frames")
+    _echo_sides(capture_sides(stage.capture, chosen.train))
     if stage.figures is not None:
         typer.echo(
             f"{stage.figures}: mean distance to the nearest selected pose "

@@ -7,6 +7,7 @@ from avh.model.data import MapsDataset, smooth_splits
 from avh.model.evaluate import (
     compare,
     evaluate,
+    farthest_text,
     markdown_table,
     mean_maps,
     nearest_frame,
@@ -67,3 +68,9 @@ def test_subset_keeps_the_frames_asked_for_in_their_order():
     data = MapsDataset(pose, maps, maps * 0.01, ones, ones, ones.bool())
     assert data.subset([2, 0]).pose[:, 0, 0].tolist() == pytest.approx([0.3, 0.0])
     torch.testing.assert_close(data.subset([2, 0]).texture, maps[[2, 0]])
+
+
+def test_farthest_text_names_the_joints_with_their_counts():
+    text = farthest_text({"poses": 3, "joints": {"b": 2, "c": 1}})
+    assert text == "; the joint farthest from the training poses' bends of it: b (2), c (1)"
+    assert farthest_text({"poses": 3}) == ""

@@ -14,6 +14,9 @@ from avh.errors import AvhError
 from avh.model.data import smooth_maps
 from avh.model.evaluate import mean_maps
 from avh.model.images import ImageEvaluation, ImageScores, ImageSet
+from avh.model.sides import OneSided, Sides
+from avh.model.train import run_dataset
+from avh.report import page
 from avh.report.figures import comparison, training_curves
 from avh.report.page import ReportConfig, figure, images_part, metrics_table, run
 from avh.storage import write_png
@@ -90,6 +93,16 @@ def test_report_of_an_unevaluated_run_says_what_to_run(tiny_run, tmp_path):
     page = run(ReportConfig(tiny_run, tmp_path / "r.html")).read_text()
     assert "<h2>Training</h2>" in page and "1 epochs logged" in page
     assert f"run `avh evaluate {tiny_run}`" in page
+
+
+def test_report_says_what_the_training_poses_show_on_one_side_only(tiny_run, tmp_path, monkeypatch):
+    sides = Sides(0.54, [OneSided("lowerarm_l", "lowerarm_r", 1.18, 545)], ["neck_01"])
+    found = []
+    monkeypatch.setattr(page, "dataset_sides", lambda dataset: found.append(dataset) or sides)
+    html = run(ReportConfig(tiny_run, tmp_path / "r.html")).read_text()
+    assert found == [run_dataset(tiny_run)]
+    assert "<li>lowerarm_l never bends as lowerarm_r does: frame 545&#x27;s lowerarm_r" in html
+    assert "<li>never bent: neck_01</li>" in html
 
 
 def test_report_refuses_a_folder_that_is_not_a_run(tmp_path):

@@ -39,7 +39,7 @@ from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
 from avh.model.images import ImageEvaluation, ImageJudge
 from avh.model.losses import avh_loss
 from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
-from avh.model.reach import pose_distances, pose_reach
+from avh.model.reach import farthest_joints, pose_distances, pose_reach
 from avh.model.truth import held_out_frames, novel_dataset, novel_poses, true_poses, truth_dataset
 from avh.parallel import ExecutorConfig
 from avh.render.raycast import Surface, textured
@@ -373,6 +373,9 @@ def against_truth(
             if chosen.any():
                 part = poses.subset(chosen.nonzero()[:, 0])
                 novel[name] = {"poses": len(part), "metrics": compare(model, train, part)}
+        if "beyond_reach" in novel:
+            names = load_body(capture.body_model).pose_joints
+            novel["beyond_reach"]["joints"] = farthest_joints(train.pose, poses.pose[~near], names)
     return truth, novel
 
 
@@ -409,6 +412,15 @@ def images_markdown(images: ImageEvaluation) -> str:
     return "\n".join(lines)
 
 
+def farthest_text(part: dict[str, Any]) -> str:
+    """A set of novel poses' :func:`farthest_joints` (``part["joints"]``) as text, "" without them:
+    "; the joint farthest from the training poses' bends of it: upperarm_l (8), fingers_r (2)"."""
+    if "joints" not in part:
+        return ""
+    counts = ", ".join(f"{name} ({count})" for name, count in part["joints"].items())
+    return f"; the joint farthest from the training poses' bends of it: {counts}"
+
+
 def report(result: EvaluateResult) -> str:
     """The evaluation as Markdown: validation frames, then the truth when there is one."""
     text = f"validation frames {result.frames} (baked maps)\n\n{markdown_table(result.metrics)}"
@@ -428,8 +440,8 @@ def report(result: EvaluateResult) -> str:
             if name in novel:
                 text += (
                     f"\n\n{novel[name]['poses']} of them {where} the training poses' reach "
-                    f"({novel['reach']:.3f}: the farthest any training pose is from its nearest other)\n\n"
-                    f"{markdown_table(novel[name]['metrics'])}"
+                    f"({novel['reach']:.3f}: the farthest any training pose is from its nearest other)"
+                    f"{farthest_text(novel[name])}\n\n{markdown_table(novel[name]['metrics'])}"
                 )
     if result.images:
         text += "\n\n" + images_markdown(ImageEvaluation.from_record(result.images))

@@ -64,16 +64,31 @@ class Mirror:
         return self.found.shape[-1]
 
     def pose(self, pose: torch.Tensor) -> torch.Tensor:
-        """(B, J, 3) axis-angle poses, mirrored: a reflection keeps the rotation axis's lateral component
-        and negates the others (the rotation turns the other way)."""
-        sign = -torch.ones(3, dtype=pose.dtype, device=pose.device)
-        sign[self.axis] = 1
-        return pose[:, self.twins.to(pose.device)] * sign
+        """(B, J, 3) axis-angle poses, mirrored (:func:`mirror_poses`)."""
+        return mirror_poses(pose, self.twins, self.axis)
 
     def gather(self, maps: torch.Tensor) -> torch.Tensor:
         """(B, C, R, R) maps read at each texel's mirror texel."""
         b, c, r, _ = maps.shape
         return maps.reshape(b, c, r * r)[:, :, self.source.to(maps.device)].reshape(b, c, r, r)
+
+
+def mirror_poses(pose: torch.Tensor, twins: torch.Tensor, axis: int) -> torch.Tensor:
+    """(B, J, 3) axis-angle poses, mirrored: each joint takes its twin's rotation (``twins``), reflected in
+    the median plane, which keeps the rotation axis's component along the lateral ``axis`` and negates the
+    others (the rotation turns the other way)."""
+    sign = -torch.ones(3, dtype=pose.dtype, device=pose.device)
+    sign[axis] = 1
+    return pose[:, twins.to(pose.device)] * sign
+
+
+def body_sides(body: BodyModel, shape: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, int]:
+    """(J,) long, each pose joint's twin (:func:`twin_joints`), and the lateral axis of the rest frame of
+    ``body`` in ``shape`` (:func:`lateral_axis`): what :func:`mirror_poses` needs."""
+    twins = twin_joints(body)
+    with torch.no_grad():
+        rest = body.forward(torch.zeros(1, len(twins), 3), torch.as_tensor(shape, dtype=torch.float32))
+    return torch.from_numpy(twins), lateral_axis(rest.joints[0, 1:].numpy(), twins)[0]
 
 
 def twin_joints(body: BodyModel) -> np.ndarray:

@@ -26,8 +26,9 @@ from avh.bake.stage import BakeResult, read_unaligned
 from avh.capture.ingest import ImportResult
 from avh.dataset.index import DatasetIndex, read_index
 from avh.errors import AvhError
-from avh.model.evaluate import EvaluateResult
+from avh.model.evaluate import EvaluateResult, farthest_text
 from avh.model.images import ImageEvaluation, ImageSet
+from avh.model.sides import dataset_sides
 from avh.model.train import run_dataset
 from avh.storage import atomic_path, output_file, read_json, read_result
 
@@ -308,6 +309,15 @@ def training_section(run: Path, config: dict) -> str:
                 f"{train['batch_size']}, learning rate {train['lr']}."
             )
         ]
+    sides = dataset_sides(run_dataset(run))
+    if sides is not None and (lines := sides.lines()):
+        parts.append(
+            _p(
+                "The training poses show these bends on one side only, or never: a new pose that makes "
+                "them lies beyond their reach, whatever its other joints do."
+            )
+        )
+        parts.append(Html("<ul>" + "".join(f"<li>{html.escape(line)}</li>" for line in lines) + "</ul>"))
     log = run / "log.csv"
     if log.is_file():
         rows = read_log(log)
@@ -344,7 +354,7 @@ def evaluation_section(evaluation: EvaluateResult, run: Path) -> str:
                 parts += [
                     _p(
                         f"{novel[key]['poses']} of them {where} the training poses' reach "
-                        f"({novel['reach']:.3f}):"
+                        f"({novel['reach']:.3f}){farthest_text(novel[key])}:"
                     ),
                     metrics_table(novel[key]["metrics"]),
                 ]
