@@ -51,6 +51,20 @@ def test_animate_writes_a_mesh_maps_and_a_preview_per_pose(tmp_path, anny_run, t
     assert json.loads((tmp_path / "obj" / "animate.json").read_text())["subdivision_levels"] == 1
 
 
+def test_animate_says_which_poses_lie_beyond_the_training_poses_reach(tmp_path, anny_run):
+    # The run trained on four random poses (±0.8 rad a value); every value at 3 rad is far beyond them.
+    _pose_file(tmp_path / "poses" / "000000.json")
+    far = np.zeros((23, 3))
+    far[:, 0] = 3.0
+    far[15] = 3.0  # upperarm_l: three values 3 rad, so farthest from the training poses' bends of it
+    write_fit(tmp_path / "poses" / "000001.json", FrameFit(far, np.zeros(3), np.zeros(3)))
+    printed = _avh("animate", anny_run, "--poses", tmp_path / "poses", "--out", tmp_path / "out")
+    beyond = json.loads((tmp_path / "out" / "animate.json").read_text())["beyond_reach"]
+    assert beyond["poses"] == ["000001"] and beyond["joints"] == {"upperarm_l": 1}
+    assert f"1 of them beyond the training poses' reach ({beyond['reach']:.3f})" in printed
+    assert "the joint farthest from the training poses' bends of it: upperarm_l (1)" in printed
+
+
 @pytest.mark.parametrize("container", ["mp4", "webm"])
 def test_animate_renders_every_pose_into_a_video_with_one_camera(tmp_path, anny_run, tiny_capture, container):
     import cv2

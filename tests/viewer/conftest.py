@@ -73,7 +73,7 @@ def viewer_run(tmp_path_factory, anny_body) -> Run:
         for decoder in (model.texture, model.displacement):
             [*_, last] = (m for m in decoder.modules() if isinstance(m, torch.nn.Conv2d))
             last.weight.mul_(100)
-    return Run(tmp_path_factory.mktemp("viewer_run"), model, anny_body, SHAPE)
+    return Run(tmp_path_factory.mktemp("viewer_run"), model, anny_body, SHAPE, np.zeros((1, 23, 3)))
 
 
 @pytest.fixture(scope="session")

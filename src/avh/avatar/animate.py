@@ -6,7 +6,8 @@ OUT/maps/NAME/texture.png        the synthesized maps (as a bake's frame folder 
 OUT/maps/NAME/displacement.exr
 OUT/previews/NAME.png            a ray-cast front view (--preview)
 OUT/animation.mp4 (or .webm)     every pose in order, one camera for all (--video mp4|webm)
-OUT/animate.json                 run, map resolution, subdivision levels, per pose its files
+OUT/animate.json                 run, map resolution, subdivision levels, per pose its files, the poses
+                                 beyond the training poses' reach
 ```
 NAME is the pose file's name without ``.json`` (a frame's fit: its 6-digit frame index).
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from avh import checks
 from avh.avatar.synthesize import Run, load_run, synthesize
@@ -35,6 +37,7 @@ from avh.errors import AvhError
 from avh.geometry.gltf import write_glb
 from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import write_textured_obj
+from avh.model.reach import farthest_joints, pose_distances, pose_reach
 from avh.parallel import ExecutorConfig, map_frames, session
 from avh.render.raycast import Camera, framing_camera, render
 from avh.render.video import video_writer
@@ -113,6 +116,9 @@ class AnimateResult:
     """Per pose its files: maps, mesh, preview."""
     seconds: float
     video: str | None = None
+    beyond_reach: dict[str, Any] = field(default_factory=dict)
+    """The poses beyond the training poses' reach, where the maps are the network's guess
+    (:func:`beyond_reach`)."""
 
 
 def run(config: AnimateConfig) -> AnimateResult:
@@ -130,6 +136,21 @@ def run(config: AnimateConfig) -> AnimateResult:
         clip = read_motion(config.motion, config.motion_options, loaded.body)
         fits, rate = motion_fits(clip, loaded.body, config.every, config.max_frames), clip.fps / config.every
     return animate(loaded, fits, config.out, config, rate if config.fps is None else config.fps)
+
+
+def beyond_reach(run: Run, poses: dict[str, FrameFit]) -> dict[str, Any]:
+    """Which of ``poses`` lie beyond the reach of the poses ``run`` was trained on
+    (:func:`~avh.model.reach.pose_reach`): ``reach``, ``poses`` (their names) and ``joints``, the joint
+    farthest from the training poses' bends of it, counted (:func:`~avh.model.reach.farthest_joints`)."""
+    train = torch.as_tensor(run.train_poses, dtype=torch.float32)
+    new = torch.as_tensor(np.stack([fit.pose for fit in poses.values()]), dtype=torch.float32)
+    reach = pose_reach(train)
+    beyond = pose_distances(train, new) > reach
+    return {
+        "reach": reach,
+        "poses": [name for name, out in zip(poses, beyond.tolist(), strict=True) if out],
+        "joints": farthest_joints(train, new[beyond], run.body.pose_joints),
+    }
 
 
 def read_poses(path: str | os.PathLike, n_joints: int) -> dict[str, FrameFit]:
@@ -294,6 +315,7 @@ def animate(
         poses=records,
         seconds=round(time.perf_counter() - start, 3),
         video=None if cfg.video is None else str(out / f"animation.{cfg.video}"),
+        beyond_reach=beyond_reach(run, poses),
     )
     write_json(out / "animate.json", asdict(result))
     return result

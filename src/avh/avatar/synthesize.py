@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from avh.body import BODY_MODELS, BodyModel, load_body
+from avh.dataset.index import read_index
 from avh.errors import AvhError, finite_array
 from avh.model.network import AVHNet
 from avh.storage import read_json
@@ -30,6 +31,8 @@ class Run:
     body: BodyModel
     shape: np.ndarray
     """(shape_dim,) the avatar's body shape."""
+    train_poses: np.ndarray
+    """(N, J, 3) the poses of the frames it was trained on."""
 
     @property
     def resolution(self) -> int:
@@ -64,7 +67,7 @@ def load_run(
             f"{root / 'best.pt'}: the network takes {model.n_joints} joints, the {name} body "
             f"{len(body.pose_joints)}"
         )
-    return Run(root, model, body, shape)
+    return Run(root, model, body, shape, read_index(run_dataset(root)).train.poses)
 
 
 def synthesize(model: AVHNet, poses: np.ndarray, batch_size: int = 8) -> tuple[np.ndarray, np.ndarray]:
