@@ -31,7 +31,7 @@ never bent."""
 
 @dataclass
 class OneSided:
-    """A joint the training poses bend only as its twin's mirror image does not."""
+    """A joint whose twin bends in ways that, mirrored, no training pose bends the joint."""
 
     joint: str
     twin: str
