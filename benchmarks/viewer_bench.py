@@ -58,7 +58,7 @@ def package(root: Path, preset: str, body: AnnyBody) -> Path:
         write_fit(root / "fits" / f"{f:06d}.json", FrameFit(pose, np.zeros(3), np.zeros(3)))
     write_package(
         PackageConfig(root / "run", root / "package", motion=root / "fits"),
-        Run(root / "run", model, body, SHAPE),
+        Run(root / "run", model, body, SHAPE, np.zeros((1, config.n_joints, 3))),  # untrained: the rest pose
     )
     return root / "package"
 
