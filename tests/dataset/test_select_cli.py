@@ -6,7 +6,7 @@ from avh.cli import app
 from avh.model.sides import capture_sides
 
 
-def test_avh_select_writes_the_selection_and_its_figures(tiny_capture, tmp_path):
+def test_avh_select_writes_the_selection_its_figures_and_the_training_poses_sides(tiny_capture, tmp_path):
     capture, _ = tiny_capture
     args = [
         "select",
@@ -29,26 +29,8 @@ def test_avh_select_writes_the_selection_and_its_figures(tiny_capture, tmp_path)
     assert not set(selection["train"]) & set(selection["val"])
     assert (tmp_path / "fig" / "selected_poses.png").stat().st_size > 1000
     assert (tmp_path / "fig" / "selection_coverage.png").stat().st_size > 1000
-
-
-def test_avh_select_says_which_joints_the_training_poses_never_bend(tiny_capture, tmp_path):
-    capture, _ = tiny_capture
-    args = [
-        "select",
-        str(capture),
-        "--out",
-        str(tmp_path / "sel.json"),
-        "--train",
-        "3",
-        "--val",
-        "1",
-        "--gap",
-        "0",
-    ]
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.output
-    train = json.loads((tmp_path / "sel.json").read_text())["train"]
-    lines = capture_sides(capture, train).lines()
+    # what the training poses show on one side only, or never (avh.model.sides)
+    lines = capture_sides(capture, selection["train"]).lines()
     assert lines and lines[-1].startswith("never bent: ")  # the performer keeps its neck still
     assert "the training poses show these bends on one side only, or never" in result.output
     assert all(f"  {line}\n" in result.output for line in lines)
