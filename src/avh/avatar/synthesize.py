@@ -16,10 +16,9 @@ import numpy as np
 import torch
 
 from avh.body import BODY_MODELS, BodyModel, load_body
-from avh.dataset.index import read_index
+from avh.dataset.index import INDEX, read_index
 from avh.errors import AvhError, finite_array
 from avh.model.network import AVHNet
-from avh.storage import read_json
 
 
 @dataclass
@@ -49,25 +48,25 @@ def load_run(
     root = Path(run)
     if not root.is_dir():
         raise AvhError(f"{root}: run folder not found")
-    index_path = run_dataset(root) / "dataset.json"
-    index = read_json(index_path)
-    if not isinstance(index, dict) or "body_model" not in index or "shape" not in index:
+    dataset = run_dataset(root)
+    index, index_path = read_index(dataset), dataset / INDEX
+    if index.body_model is None or index.shape is None:
         raise AvhError(f"{index_path}: no 'body_model' and 'shape' (a dataset baked from a capture has them)")
-    name = str(index["body_model"])
+    name = index.body_model
     if name not in BODY_MODELS:
         raise AvhError(f"{index_path}: unknown body_model {name!r} (one of {', '.join(BODY_MODELS)})")
     if body is None:
         body = load_body(name)
     elif body.name != name:
         raise AvhError(f"{index_path}: the run's body model is {name!r}, not {body.name!r}")
-    shape = finite_array(index["shape"], f"{index_path}: 'shape'", (body.shape_dim,))
+    shape = finite_array(index.shape, f"{index_path}: 'shape'", (body.shape_dim,))
     model = load_model(root / "best.pt", device)
     if model.n_joints != len(body.pose_joints):
         raise AvhError(
             f"{root / 'best.pt'}: the network takes {model.n_joints} joints, the {name} body "
             f"{len(body.pose_joints)}"
         )
-    return Run(root, model, body, shape, read_index(run_dataset(root)).train.poses)
+    return Run(root, model, body, shape, index.train.poses)
 
 
 def synthesize(model: AVHNet, poses: np.ndarray, batch_size: int = 8) -> tuple[np.ndarray, np.ndarray]:
