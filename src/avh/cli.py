@@ -228,18 +228,14 @@ def animate_cmd(config: AnimateConfig) -> None:
     """Synthesize the maps of new poses (fits, or an SMPL motion retargeted to the run's body) and write
     each as a textured, displaced mesh."""
     from avh.avatar import animate
-    from avh.model.evaluate import farthest_text
 
     result = animate.run(config)
     typer.echo(
         f"{config.out}: {len(result.poses)} avatars ({result.vertices} vertices, {result.subdivision_levels} "
         f"subdivisions, {result.resolution}² maps) in {result.seconds:.1f} s"
     )
-    if beyond := result.beyond_reach["poses"]:
-        typer.echo(
-            f"{len(beyond)} of them beyond the training poses' reach ({result.beyond_reach['reach']:.3f}), "
-            f"where the maps are the network's guess{farthest_text(result.beyond_reach)} (animate.json)"
-        )
+    if text := animate.beyond_text(result.beyond_reach, len(result.poses)):
+        typer.echo(text)
 
 
 @capture_app.command("import")

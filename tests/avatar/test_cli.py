@@ -61,7 +61,7 @@ def test_animate_says_which_poses_lie_beyond_the_training_poses_reach(tmp_path, 
     printed = _avh("animate", anny_run, "--poses", tmp_path / "poses", "--out", tmp_path / "out")
     beyond = json.loads((tmp_path / "out" / "animate.json").read_text())["beyond_reach"]
     assert beyond["poses"] == ["000001"] and beyond["joints"] == {"upperarm_l": 1}
-    assert f"1 of them beyond the training poses' reach ({beyond['reach']:.3f})" in printed
+    assert f"1 of the 2 poses beyond the training poses' reach ({beyond['reach']:.3f}): there" in printed
     assert "the joint farthest from the training poses' bends of it: upperarm_l (1)" in printed
 
 

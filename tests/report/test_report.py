@@ -18,8 +18,8 @@ from avh.model.sides import OneSided, Sides
 from avh.model.train import run_dataset
 from avh.report import page
 from avh.report.figures import comparison, training_curves
-from avh.report.page import ReportConfig, figure, images_part, metrics_table, run
-from avh.storage import write_png
+from avh.report.page import ReportConfig, animation_section, figure, images_part, metrics_table, run
+from avh.storage import write_json, write_png
 
 
 def test_figures_are_inline_pngs_in_rgb_order():
@@ -103,6 +103,21 @@ def test_report_says_what_the_training_poses_show_on_one_side_only(tiny_run, tmp
     assert found == [run_dataset(tiny_run)]
     assert "<li>lowerarm_l never bends as lowerarm_r does: frame 545&#x27;s lowerarm_r" in html
     assert "<li>never bent: neck_01</li>" in html
+
+
+def test_the_animated_poses_say_how_many_lie_beyond_the_training_poses_reach(tmp_path):
+    record = {"poses": {"000000": {}, "000001": {}}, "vertices": 10, "subdivision_levels": 0, "seconds": 1.0}
+    within = {"reach": 0.5, "poses": [], "joints": {}}
+    write_json(tmp_path / "animate.json", record | {"beyond_reach": within})
+    assert "beyond" not in animation_section(tmp_path)
+    write_json(tmp_path / "animate.json", record)  # written before avh animate said it
+    assert "beyond" not in animation_section(tmp_path)
+    beyond = {"reach": 0.5, "poses": ["000001"], "joints": {"upperarm_l": 1}}
+    write_json(tmp_path / "animate.json", record | {"beyond_reach": beyond})
+    assert (
+        "1.0 s. 1 of the 2 poses beyond the training poses&#x27; reach (0.500): there the maps are the "
+        "network&#x27;s guess; the joint farthest from the training poses&#x27; bends of it: upperarm_l (1)."
+    ) in animation_section(tmp_path)
 
 
 def test_report_refuses_a_folder_that_is_not_a_run(tmp_path):

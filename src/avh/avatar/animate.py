@@ -37,6 +37,7 @@ from avh.errors import AvhError
 from avh.geometry.gltf import write_glb
 from avh.geometry.mesh import Mesh
 from avh.geometry.meshio import write_textured_obj
+from avh.model.evaluate import farthest_text
 from avh.model.reach import farthest_joints, pose_distances, pose_reach
 from avh.parallel import ExecutorConfig, map_frames, session
 from avh.render.raycast import Camera, framing_camera, render
@@ -151,6 +152,16 @@ def beyond_reach(run: Run, poses: dict[str, FrameFit]) -> dict[str, Any]:
         "poses": [name for name, out in zip(poses, beyond.tolist(), strict=True) if out],
         "joints": farthest_joints(train, new[beyond], run.body.pose_joints),
     }
+
+
+def beyond_text(beyond: dict[str, Any], count: int) -> str:
+    """:func:`beyond_reach`'s record of ``count`` poses as a sentence, "" where none is beyond."""
+    if not beyond.get("poses"):
+        return ""
+    return (
+        f"{len(beyond['poses'])} of the {count} poses beyond the training poses' reach "
+        f"({beyond['reach']:.3f}): there the maps are the network's guess{farthest_text(beyond)}."
+    )
 
 
 def read_poses(path: str | os.PathLike, n_joints: int) -> dict[str, FrameFit]:

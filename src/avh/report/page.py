@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from avh import checks
+from avh.avatar.animate import beyond_text
 from avh.bake.stage import BakeResult, read_unaligned
 from avh.capture.ingest import ImportResult
 from avh.dataset.index import DatasetIndex, read_index
@@ -407,10 +408,12 @@ def animation_section(animation: Path) -> str:
     summary = read_json(animation / "animate.json")
     with reading(animation / "animate.json"):
         previews = [(name, Path(p["preview"])) for name, p in summary["poses"].items() if "preview" in p]
+        beyond = beyond_text(summary.get("beyond_reach", {}), len(summary["poses"]))
         parts = [
             _p(
                 f"{animation}: {len(summary['poses'])} poses, {summary['vertices']} vertices each "
                 f"(subdivision {summary['subdivision_levels']}), {summary['seconds']:.1f} s."
+                + (f" {beyond}" if beyond else "")
             )
         ]
     parts += [figure(path, name) for name, path in previews if path.is_file()]
