@@ -7,6 +7,7 @@ configs and calls the stage's ``run``. A failure is one line on stderr (:mod:`av
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -380,12 +381,15 @@ def bake_cmd(
             f"{kept['psnr_confident_db']:.2f} dB, surface error {kept['surface_error_mean_mm']:.2f} mm"
         )
     if frames == "selected":
-        _echo_sides(dataset_sides(stage.out))
+        _echo_sides(lambda: dataset_sides(stage.out))
 
 
-def _echo_sides(sides: Sides | None) -> None:
-    """The training poses' one-sided and never bent joints (:mod:`avh.model.sides`), if any."""
-    if sides is not None and (lines := sides.lines()):
+def _echo_sides(find: Callable[[], Sides | None]) -> None:
+    """The training poses' one-sided and never bent joints that ``find`` finds (:mod:`avh.model.sides`),
+    if any."""
+    from avh.model.sides import sides_lines
+
+    if lines := sides_lines(find):
         typer.echo(
             "the training poses show these bends on one side only, or never: a new pose that makes them "
             "lies beyond their reach (capture them too; --mirror stands in for the other side's in part)"
@@ -408,7 +412,7 @@ def select_cmd(stage: SelectStageConfig) -> None:
     result = selection.run(stage)
     chosen = result.selection
     typer.echo(f"{stage.out}: {len(chosen.train)} training and {len(chosen.val)} validation frames")
-    _echo_sides(capture_sides(stage.capture, chosen.train))
+    _echo_sides(lambda: capture_sides(stage.capture, chosen.train))
     if stage.figures is not None:
         typer.echo(
             f"{stage.figures}: mean distance to the nearest selected pose "

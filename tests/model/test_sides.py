@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from avh.body import load_body
+from avh.errors import AvhError
 from avh.model.mirror import body_sides
-from avh.model.sides import training_sides
+from avh.model.sides import sides_lines, training_sides
 
 FRAMES = [10, 20, 30, 40, 50, 60, 70]
 
@@ -53,3 +54,15 @@ def test_a_capture_that_shows_both_sides_is_one_sided_nowhere(anny):
     sides = training_sides(poses, FRAMES, anny, anny.default_shape())
     assert sides.one_sided == []
     assert "lowerarm_l" not in sides.still and "thigh_l" in sides.still
+
+
+def test_sides_are_advice_that_never_fails(anny):
+    poses = _poses(anny, np.linspace(0, -0.3, 7), np.linspace(0, 0.9, 7))
+    sides = training_sides(poses, FRAMES, anny, anny.default_shape())
+    assert sides_lines(lambda: sides) == sides.lines()
+    assert sides_lines(lambda: None) == []
+
+    def unloadable():
+        raise AvhError("smpl body: AVH_SMPL_MODEL is not set")
+
+    assert sides_lines(unloadable) == ["not checked: smpl body: AVH_SMPL_MODEL is not set"]

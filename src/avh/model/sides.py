@@ -2,7 +2,7 @@
 pose lies beyond the training poses' reach (:func:`~avh.model.reach.pose_reach`) whatever its other
 joints do, said before training, so that a capture can be completed.
 
-A joint is *one-sided* where its twin's bends, mirrored (:func:`~avh.model.mirror.mirror_poses`), lie
+A joint is *one-sided* where some of its twin's bends, mirrored (:func:`~avh.model.mirror.mirror_poses`), lie
 farther than the reach from every bend of the joint itself (:func:`~avh.model.reach.joint_distances`):
 the capture waves with the right hand only, say, and a new pose waving with the left is beyond the reach.
 A joint on the median plane (the spine, the head) is its own twin: one-sided where it bends one way only.
@@ -12,6 +12,7 @@ A joint on the median plane (the spine, the head) is its own twin: one-sided whe
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,7 @@ from avh.body import load_body
 from avh.body.base import BodyModel
 from avh.capture.layout import read_capture
 from avh.dataset.index import read_index
+from avh.errors import AvhError
 from avh.model.mirror import body_sides, mirror_poses
 from avh.model.reach import joint_distances, pose_reach
 
@@ -102,3 +104,14 @@ def capture_sides(capture: str | os.PathLike, frames: list[int]) -> Sides:
     record = read_capture(capture)
     poses = np.stack([record.fits[f].pose for f in frames])
     return training_sides(poses, frames, load_body(record.body_model), record.shape)
+
+
+def sides_lines(find: Callable[[], Sides | None]) -> list[str]:
+    """The lines of the sides that ``find`` returns (:meth:`Sides.lines`). The sides are advice, never a
+    reason to fail: where they cannot be found (an SMPL body without its model files, say), one line
+    that says why."""
+    try:
+        sides = find()
+    except AvhError as exc:
+        return [f"not checked: {exc}"]
+    return [] if sides is None else sides.lines()

@@ -29,7 +29,7 @@ from avh.dataset.index import DatasetIndex, read_index
 from avh.errors import AvhError
 from avh.model.evaluate import EvaluateResult, farthest_text
 from avh.model.images import ImageEvaluation, ImageSet
-from avh.model.sides import dataset_sides
+from avh.model.sides import dataset_sides, sides_lines
 from avh.model.train import run_dataset
 from avh.storage import atomic_path, output_file, read_json, read_result
 
@@ -297,7 +297,7 @@ def truth_error_figures(folder: Path, frames: list[int]) -> str:
     )
 
 
-def training_section(run: Path, config: dict) -> str:
+def training_section(run: Path, dataset: Path, config: dict) -> str:
     from avh.model.train import read_log
     from avh.report.figures import training_curves
 
@@ -310,8 +310,7 @@ def training_section(run: Path, config: dict) -> str:
                 f"{train['batch_size']}, learning rate {train['lr']}."
             )
         ]
-    sides = dataset_sides(run_dataset(run))
-    if sides is not None and (lines := sides.lines()):
+    if lines := sides_lines(lambda: dataset_sides(dataset)):
         parts.append(
             _p(
                 "The training poses show these bends on one side only, or never: a new pose that makes "
@@ -488,7 +487,7 @@ def run(config: ReportConfig) -> Path:
     if figures is not None:
         pngs = sorted(Path(figures).glob("*.png"))
         parts.append(_section("Selection", *(figure(p, p.stem.replace("_", " ")) for p in pngs)))
-    parts.append(training_section(run, config_record))
+    parts.append(training_section(run, dataset, config_record))
     metrics = run / "metrics.json"
     if not metrics.is_file():
         parts.append(_section("Evaluation", _p(f"no {metrics}: run `avh evaluate {run}`.")))
