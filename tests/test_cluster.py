@@ -111,7 +111,7 @@ def test_bake_on_demand_on_a_cluster_writes_the_serial_dataset(small_capture, da
     for name, more in (("serial", []), ("cluster", ["--scheduler", dask_cluster])):
         result = CliRunner().invoke(app, [str(a) for a in [*common, "--out", tmp_path / name, *more]])
         assert result.exit_code == 0, result.output
-        assert "\n  never bent: " in result.output  # the training poses' sides (avh.model.sides)
+        assert "\n  held still: " in result.output  # the training poses' sides (avh.model.sides)
     records = ("stats.json", "bake.json", "dataset.json", "settings.json")
     assert_same_files(tmp_path / "serial", tmp_path / "cluster", records)
     assert (tmp_path / "cluster" / "dataset.json").is_file()

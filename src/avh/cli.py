@@ -385,7 +385,7 @@ def bake_cmd(
 
 
 def _echo_sides(find: Callable[[], Sides | None]) -> None:
-    """The training poses' one-sided and never bent joints that ``find`` finds (:mod:`avh.model.sides`),
+    """The training poses' one-sided and still joints that ``find`` finds (:mod:`avh.model.sides`),
     if any."""
     from avh.model.sides import sides_lines
 

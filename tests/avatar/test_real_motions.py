@@ -73,3 +73,25 @@ def test_a_bvh_clip_goes_into_an_avatar_package(tmp_path, anny_run):
 
     result = run(PackageConfig(anny_run, tmp_path / "pkg", motion=DATA / "test_freebvh.bvh"))
     assert result.motion_frames == 69 and result.spec["motion"]["fps"] == pytest.approx(30.0, rel=1e-4)
+
+
+def test_the_sides_of_real_motions_retargeted_onto_anny(tmp_path, anny_body):
+    """The sides (avh.model.sides) in SMPL's and a studio rig's conventions, retargeted as avh animate
+    does: a walk swings both legs, so neither is one-sided, and its arms hang still away from anny's
+    rest; the studio clip bends its left hip in a way its right one never does, and its rig has no
+    middle spine joint."""
+    from avh.body.motion import read_motion
+    from avh.body.retarget import body_motion
+    from avh.model.sides import training_sides
+
+    def sides(path: Path):
+        poses = body_motion(read_motion(path, body=anny_body), anny_body).poses
+        return training_sides(poses, list(range(len(poses))), anny_body, anny_body.default_shape())
+
+    walk = sides(_amass_walk(tmp_path / "walk.npz"))
+    assert walk.one_sided == []
+    assert {"upperarm_l", "upperarm_r", "lowerarm_l", "lowerarm_r"} <= set(walk.still)
+    assert not {"thigh_l", "thigh_r", "calf_l", "calf_r"} & set(walk.still)
+    studio = sides(DATA / "test_mocapbank.bvh")
+    assert studio.one_sided[0].joint == "thigh_r" and studio.one_sided[0].twin == "thigh_l"
+    assert "spine_02" in studio.still

@@ -33,7 +33,7 @@ def test_avh_select_writes_the_selection_its_figures_and_the_training_poses_side
     assert (tmp_path / "fig" / "selection_coverage.png").stat().st_size > 1000
     # what the training poses show on one side only, or never (avh.model.sides)
     lines = capture_sides(capture, selection["train"]).lines()
-    assert lines and lines[-1].startswith("never bent: ")  # the performer keeps its neck still
+    assert lines and lines[-1].startswith("held still: ")  # the performer keeps its neck still
     assert "the training poses show these bends on one side only, or never" in result.output
     assert all(f"  {line}\n" in result.output for line in lines)
 

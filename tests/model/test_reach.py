@@ -45,7 +45,7 @@ def test_farthest_joints_count_what_takes_each_pose_beyond_the_reach():
     train = torch.zeros(2, 3, 3)
     train[1, 0, 0] = 0.5
     poses = torch.zeros(3, 3, 3)
-    poses[0, 1, 2] = 0.9  # joint b, never bent in training
+    poses[0, 1, 2] = 0.9  # joint b, never turned in training
     poses[1, 0, 0], poses[1, 2, 1] = 0.6, 0.3  # joint a lies 0.1 from training, c 0.3
     poses[2, 1, 0] = -0.4
     counts = farthest_joints(train, poses, ["a", "b", "c"])

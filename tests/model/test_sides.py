@@ -18,7 +18,8 @@ def anny():
 
 def _poses(anny, left: np.ndarray, spine: np.ndarray) -> np.ndarray:
     """Seven poses that bend the right elbow 0 to 1.5 rad, the left elbow by ``left`` and the spine by
-    ``spine``, about an axis the mirror reflects (not the lateral one), and nothing else."""
+    ``spine``, about an axis the mirror reflects (not the lateral one), hold the head bowed, and move
+    nothing else."""
     names = anny.pose_joints
     _, axis = body_sides(anny, anny.default_shape())
     bend = (axis + 1) % 3
@@ -26,10 +27,11 @@ def _poses(anny, left: np.ndarray, spine: np.ndarray) -> np.ndarray:
     poses[:, names.index("lowerarm_r"), bend] = np.linspace(0, 1.5, len(FRAMES))
     poses[:, names.index("lowerarm_l"), bend] = left
     poses[:, names.index("spine_01"), bend] = spine
+    poses[:, names.index("head"), axis] = 0.3  # held bowed (the mirror keeps a lateral axis): still
     return poses
 
 
-def test_bends_on_one_side_only_and_joints_never_bent_are_found(anny):
+def test_bends_on_one_side_only_and_joints_held_still_are_found(anny):
     # The left elbow bends 0.3 rad at most, the mirror image of the right's way; the spine one way only.
     poses = _poses(anny, np.linspace(0, -0.3, 7), np.linspace(0, 0.9, 7))
     sides = training_sides(poses, FRAMES, anny, anny.default_shape())
@@ -41,11 +43,11 @@ def test_bends_on_one_side_only_and_joints_never_bent_are_found(anny):
     assert math.isclose(sides.one_sided[0].distance, 2 * math.sin(0.6), rel_tol=1e-6)
     assert math.isclose(sides.one_sided[1].distance, 2 * math.sin(0.45), rel_tol=1e-6)
     moved = {"lowerarm_l", "lowerarm_r", "spine_01"}
-    assert sides.still == [n for n in anny.pose_joints if n not in moved]
+    assert sides.still == [n for n in anny.pose_joints if n not in moved]  # the head too, though bowed
     lines = sides.lines()
     assert lines[0].startswith("lowerarm_l never bends as lowerarm_r does: frame 70's lowerarm_r, mirrored")
     assert lines[1].startswith("spine_01 bends one way only")
-    assert lines[2] == "never bent: " + ", ".join(sides.still)
+    assert lines[2] == "held still: " + ", ".join(sides.still)
 
 
 def test_a_capture_that_shows_both_sides_is_one_sided_nowhere(anny):

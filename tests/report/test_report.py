@@ -102,7 +102,7 @@ def test_report_says_what_the_training_poses_show_on_one_side_only(tiny_run, tmp
     html = run(ReportConfig(tiny_run, tmp_path / "r.html")).read_text()
     assert found == [run_dataset(tiny_run)]
     assert "<li>lowerarm_l never bends as lowerarm_r does: frame 545&#x27;s lowerarm_r" in html
-    assert "<li>never bent: neck_01</li>" in html
+    assert "<li>held still: neck_01</li>" in html
 
 
 def test_the_animated_poses_say_how_many_lie_beyond_the_training_poses_reach(tmp_path):

@@ -1,4 +1,4 @@
-"""What the training poses show on one side of the body only, and the joints they never bend: where a new
+"""What the training poses show on one side of the body only, and the joints they hold still: where a new
 pose lies beyond the training poses' reach (:func:`~avh.model.reach.pose_reach`) whatever its other
 joints do, said before training, so that a capture can be completed.
 
@@ -27,8 +27,8 @@ from avh.model.mirror import body_sides, mirror_poses
 from avh.model.reach import joint_distances, pose_reach
 
 STILL = 0.05
-"""A joint that no training pose bends farther than this from its rest (pose code, about radians) is
-never bent."""
+"""A joint whose rotation no training pose turns farther than this from the first one's (pose code, about
+radians) is held still: where a capture is retargeted, a still joint need not be at the body's rest."""
 
 
 @dataclass
@@ -46,7 +46,7 @@ class OneSided:
 
 @dataclass
 class Sides:
-    """The training poses' one-sided and never bent joints."""
+    """The training poses' one-sided and still joints."""
 
     reach: float
     one_sided: list[OneSided]
@@ -63,14 +63,14 @@ class Sides:
                 f"training pose's {s.joint} (the reach is {self.reach:.2f})"
             )
         if self.still:
-            lines.append("never bent: " + ", ".join(self.still))
+            lines.append("held still: " + ", ".join(self.still))
         return lines
 
 
 def training_sides(
     poses: np.ndarray | torch.Tensor, frames: list[int], body: BodyModel, shape: np.ndarray | torch.Tensor
 ) -> Sides:
-    """The one-sided (farther than the reach) and never bent (under :data:`STILL`) joints of the training
+    """The one-sided (farther than the reach) and still (under :data:`STILL`) joints of the training
     ``poses`` (N, J, 3) of ``frames``, on ``body`` in ``shape``."""
     poses = torch.as_tensor(poses, dtype=torch.float64)
     names = body.pose_joints
@@ -83,8 +83,8 @@ def training_sides(
         for j in farthest.argsort(descending=True).tolist()
         if farthest[j] > reach
     ]
-    bends = joint_distances(torch.zeros_like(poses[:1]), poses).max(0).values
-    still = [names[j] for j in range(len(names)) if bends[j] < STILL]
+    moves = joint_distances(poses[:1], poses).max(0).values
+    still = [names[j] for j in range(len(names)) if moves[j] < STILL]
     return Sides(reach, one_sided, still)
 
 
