@@ -58,6 +58,8 @@ class DemoConfig:
     """Frames fitted and baked in parallel (processes)."""
     seed: int = 0
     """Seed of the capture, selection and training."""
+    range_of_motion: bool = False
+    """Open the capture with a range-of-motion sequence (``avh capture synth --range-of-motion``)."""
     align: str = "pose"
     """'pose': the bake aligns each chosen frame's pose to the frames' mean texture (photometric) and bakes
     it again; 'none': the paper's bake (the ablation)."""
@@ -163,6 +165,7 @@ def _capture_and_dataset(config: DemoConfig, clock: Laps) -> tuple[Capture, Data
         out=out / "capture",
         frames=config.frames,
         seed=config.seed,
+        range_of_motion=config.range_of_motion,
         gt_res=bake_config.resolution,
     )
     select = stage_config(SelectConfig, "select", preset, seed=config.seed)

@@ -231,3 +231,10 @@ def test_fit_noise_scales_the_provided_fits_errors_and_keeps_the_default(anny_bo
     assert SynthConfig(out=tmp_path, fit_noise=1.5).settings()["fit_noise"] == 1.5
     with pytest.raises(Exception, match="fit_noise"):
         SynthConfig(out=tmp_path, fit_noise=-1.0)
+
+
+def test_range_of_motion_is_a_setting_of_the_built_in_actions_only(tmp_path):
+    assert "range_of_motion" not in SynthConfig(out=tmp_path).settings()  # an older capture resumes
+    assert SynthConfig(out=tmp_path, range_of_motion=True).settings()["range_of_motion"] is True
+    with pytest.raises(AvhError, match="walk.bvh: --range-of-motion"):
+        SynthConfig(out=tmp_path, range_of_motion=True, motion=tmp_path / "walk.bvh")

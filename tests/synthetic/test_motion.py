@@ -66,3 +66,31 @@ def test_actions_do_what_they_say(motion, anny_body):
     assert lowest < rest[j["pelvis"], 2] - 0.1
     assert all(-0.03 < z < 0.03 for z in feet.values())  # feet stay on the floor
     assert FPS == 25
+
+
+def test_range_of_motion_shows_both_sides_and_opens_the_take(anny_body):
+    from avh.model.sides import training_sides
+    from avh.synthetic.motion import range_of_motion
+
+    shape = torch.tensor(PERFORMER_SHAPE)
+    rom, timeline = range_of_motion(anny_body, shape)
+    assert [name for name, _, _ in timeline[1::2]][:2] == ["rom_arms_out", "rom_arms_forward"]
+    for name, start, end in timeline:
+        ends = np.abs(rom[[start, end - 1]]).max()
+        assert ends == 0.0 if name == "idle" else ends < 1e-6  # each move starts and ends at rest
+    assert np.linalg.norm(np.diff(rom, axis=0), axis=2).max() < 0.4
+    assert np.linalg.norm(np.diff(rom, 2, axis=0), axis=2).max() < 0.2
+    reached = {joint: np.linalg.norm(rom[:, index], axis=1).max() for joint, index in _P.items()}
+    assert abs(reached["upperarm_l"] - 2.4) < 1e-3 and abs(reached["lowerarm_r"] - 2.2) < 1e-3
+    # the mirror of the body model (not the routine's own signs) finds every bend on both sides
+    frames = list(range(0, len(rom), 3))
+    sides = training_sides(rom[frames], frames, anny_body, shape)
+    assert sides.one_sided == []
+    assert set(sides.still) == {"ball_l", "ball_r"}
+
+    take = synthesize_motion(anny_body, shape, 700, seed=0, range_of_motion_first=True)
+    assert take.poses.shape == (700, 23, 3) and take.timeline[: len(timeline)] == timeline
+    np.testing.assert_allclose(take.poses[: len(rom)], rom, atol=1e-6)
+    actions = {name for name, _, _ in take.timeline[len(timeline) :]} - {"idle"}
+    assert actions and actions <= set(ACTIONS)  # the actions follow
+    assert synthesize_motion(anny_body, shape, 300, seed=0, range_of_motion_first=True).timeline[-1][2] == 300

@@ -35,6 +35,7 @@ from avh.capture.layout import (
     write_shape,
 )
 from avh.clock import Laps
+from avh.errors import AvhError
 from avh.geometry.meshio import obj_faces_text, write_obj
 from avh.parallel import ExecutorConfig, map_frames
 from avh.resume import open_stage
@@ -74,6 +75,9 @@ class SynthConfig:
     per-joint bias (real fits are often worse than the default)."""
     motion: Path | None = None
     """A motion (AMASS .npz, EasyMocap JSON or BVH) to retarget instead of the built-in actions."""
+    range_of_motion: bool = False
+    """Open the take with a range-of-motion sequence (20.6 s: each joint group bent to its range's ends,
+    both sides alike), as a capture protocol asks; the actions fill the rest of the frames."""
     motion_options: MotionOptions = field(default_factory=MotionOptions)
     """How the motion is read: its world's axes, EasyMocap's person, a BVH joint map."""
     gt_res: int = 512
@@ -108,6 +112,8 @@ class SynthConfig:
         checks.within(self, 64, 16384, "atlas_res")
         checks.at_least(self, MIN_TRIANGLES, "triangles")
         checks.within(self, 0, 2, "subdivision")
+        if self.range_of_motion and self.motion is not None:
+            raise AvhError(f"{self.motion}: --range-of-motion opens the built-in actions, not a motion file")
 
     def settings(self) -> dict:
         """What determines the capture's content (a resumed run must match it)."""
@@ -117,6 +123,8 @@ class SynthConfig:
         values["motion"] = None if self.motion is None else str(self.motion)
         if self.fit_noise == FIT_ROTATION_NOISE_DEG:  # a capture made before --fit-noise resumes
             del values["fit_noise"]
+        if not self.range_of_motion:  # nor one made before --range-of-motion
+            del values["range_of_motion"]
         options = {k: None if v is None else str(v) for k, v in values.pop("motion_options").items()}
         if self.motion is not None and any(v is not None for v in options.values()):
             values["motion_options"] = options
@@ -143,7 +151,7 @@ def plan_capture(body: AnnyBody, performer: Performer, config: SynthConfig, smpl
     if smpl is not None:
         motion = _motion_from_file(body, smpl, Path(str(config.motion)).name, config.frames)
     else:
-        motion = synthesize_motion(body, shape, config.frames, config.seed)
+        motion = synthesize_motion(body, shape, config.frames, config.seed, config.range_of_motion)
     n = len(motion.poses)
     truth = [
         FrameFit(motion.poses[f], motion.global_rotation[f], motion.translation[f], 1.0) for f in range(n)

@@ -6,6 +6,9 @@ from and returns to the rest pose, so the motion is smooth everywhere; every joi
 within ``JOINT_LIMITS``. The feet stay on the floor (squats lower the body), while the performer slowly
 turns and wanders about the capture volume's centre.
 
+A take may open with a range-of-motion sequence (:func:`range_of_motion`), as a studio's capture
+protocol asks: each joint group bent to its range's ends, both sides alike.
+
 Pose axes are anny's rest axes (Z up, front −Y, left +X): each rotation is world-aligned, relative to the
 parent, about the joint (:class:`~avh.body.anny.AnnyBody`).
 """
@@ -199,6 +202,88 @@ _ACTION_FUNCS: dict[str, Action] = {
 }
 
 
+Profile = Callable[[np.ndarray], np.ndarray]
+
+
+def _out_and_back(s: np.ndarray) -> np.ndarray:
+    return _envelope(s, 0.3)
+
+
+def _both_ways(s: np.ndarray) -> np.ndarray:
+    """0 → 1 → −1 → 0 over s in [0, 1], C¹."""
+    return np.sin(2 * np.pi * s) * _envelope(s, 0.15)
+
+
+Move = tuple[str, float, dict[str, tuple[np.ndarray, Profile]]]
+"""A range-of-motion move: its name, seconds, and per joint its peak rotation vector and profile."""
+
+
+def _range_of_motion_moves(rig: _Rig) -> list[Move]:
+    """The moves of :func:`range_of_motion`: arms, elbows, wrists, fingers and shoulders both at once
+    (mirrored), the spine, neck and head each way, each knee, a squat."""
+    out, both = _out_and_back, _both_ways
+    x, y, z = np.eye(3)
+    sign = {"l": 1.0, "r": -1.0}  # a rotation about y or z mirrors with its sign flipped
+
+    def arms(rotvec: Callable[[str], np.ndarray], profile: Profile = out, joint: str = "upperarm") -> dict:
+        return {f"{joint}_{side}": (rotvec(side), profile) for side in "lr"}
+
+    def bent(angle: float) -> dict:
+        return arms(lambda side: angle * rig.elbow[side], joint="lowerarm")
+
+    def spine(axis: np.ndarray, total: float) -> dict:
+        return {f"spine_0{i}": (axis * total / 3, both) for i in (1, 2, 3)}
+
+    across = {
+        f"upperarm_{side}": (_compose(0.9 * sign[side] * z[None], -1.35 * x[None])[0], out) for side in "lr"
+    }
+    legs = {"thigh": -1.2 * x, "calf": 1.6 * x, "foot": 0.25 * x}
+    squat = {"thigh": -1.45 * x, "calf": 1.9 * x, "foot": -0.4 * x, "upperarm": -1.2 * x}
+    return [
+        ("arms_out", 1.6, arms(lambda side: -2.4 * sign[side] * y) | bent(0.2)),
+        ("arms_forward", 1.2, arms(lambda side: -1.5 * x)),
+        ("arms_across", 1.4, across | bent(1.9)),
+        ("elbows", 1.4, bent(2.2)),
+        ("wrists", 1.4, arms(lambda side: 0.6 * sign[side] * y, both, "hand") | bent(1.6)),
+        ("fingers", 1.0, arms(lambda side: 1.2 * rig.elbow[side], joint="fingers") | bent(0.7)),
+        (
+            "twist",
+            1.2,
+            spine(z, 0.8) | {"head": (-0.24 * z, both)} | arms(lambda side: -0.4 * sign[side] * y),
+        ),
+        ("shrug", 0.8, arms(lambda side: -0.25 * sign[side] * y, joint="clavicle")),
+        ("bend", 0.8, {"spine_01": (0.35 * x, out), "spine_02": (0.12 * x, out)}),
+        ("side_bend", 1.0, spine(y, 0.45)),
+        ("head_turn", 1.0, {"neck_01": (0.3 * z, both), "head": (0.3 * z, both)}),
+        ("head_nod", 0.8, {"neck_01": (0.2 * x, both), "head": (0.25 * x, both)}),
+        ("knee_l", 1.2, {f"{joint}_l": (peak, out) for joint, peak in legs.items()}),
+        ("knee_r", 1.2, {f"{joint}_r": (peak, out) for joint, peak in legs.items()}),
+        (
+            "squat",
+            1.6,
+            {f"{joint}_{side}": (peak, out) for joint, peak in squat.items() for side in "lr"}
+            | {"spine_01": (0.35 * x, out), "head": (-0.25 * x, out)},
+        ),
+    ]
+
+
+def range_of_motion(body: AnnyBody, shape: torch.Tensor) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
+    """A range-of-motion sequence (T, 23, 3) and its timeline: each move rises from the rest pose to its
+    range's ends and back, a short idle stretch before each."""
+    rig = _Rig(body.forward(torch.zeros(1, 23, 3), shape).joints[0].numpy())
+    parts, timeline, frame = [], [], 0
+    for name, seconds, joints in _range_of_motion_moves(rig):
+        idle, length = int(0.2 * FPS), int(seconds * FPS)
+        s = np.arange(length) / (length - 1)
+        pose = np.zeros((idle + length, 23, 3))
+        for joint, (peak, profile) in joints.items():
+            pose[idle:, _P[joint]] = np.outer(profile(s), peak)
+        timeline += [("idle", frame, frame + idle), (f"rom_{name}", frame + idle, frame + idle + length)]
+        parts.append(pose)
+        frame += idle + length
+    return np.concatenate(parts), timeline
+
+
 def plan_timeline(frames: int, rng: np.random.Generator) -> list[tuple[str, int, int]]:
     """A timeline of actions and idle stretches covering at least ``frames`` frames (the last entry may
     run past the end); it opens with an idle stretch and visits every action before repeating one."""
@@ -220,12 +305,16 @@ def plan_timeline(frames: int, rng: np.random.Generator) -> list[tuple[str, int,
     return timeline
 
 
-def synthesize_motion(body: AnnyBody, shape: torch.Tensor, frames: int, seed: int) -> SynthMotion:
-    """The performer's motion over ``frames`` frames at 25 fps, fully determined by ``seed``."""
+def synthesize_motion(
+    body: AnnyBody, shape: torch.Tensor, frames: int, seed: int, range_of_motion_first: bool = False
+) -> SynthMotion:
+    """The performer's motion over ``frames`` frames at 25 fps, fully determined by ``seed``; with
+    ``range_of_motion_first``, its first frames are :func:`range_of_motion` (the actions follow)."""
     rng = np.random.default_rng([seed, 1])
     rest = body.forward(torch.zeros(1, 23, 3), shape).joints[0].numpy()
     rig = _Rig(rest)
-    timeline = plan_timeline(frames, rng)
+    rom, opening = range_of_motion(body, shape) if range_of_motion_first else (np.zeros((0, 23, 3)), [])
+    timeline = plan_timeline(max(1, frames - len(rom)), rng)
     poses = np.zeros((timeline[-1][2], 23, 3))
     for name, start, end in timeline:
         if name == "idle":
@@ -233,8 +322,9 @@ def synthesize_motion(body: AnnyBody, shape: torch.Tensor, frames: int, seed: in
         t = np.arange(end - start) / FPS
         for joint, rotvec in _ACTION_FUNCS[name](t / t[-1], t, rng, rig).items():
             poses[start:end, _P[joint]] = rotvec
-    poses = poses[:frames]
-    timeline = [(name, start, min(end, frames)) for name, start, end in timeline]
+    timeline = opening + [(name, start + len(rom), end + len(rom)) for name, start, end in timeline]
+    poses = np.concatenate([rom, poses])[:frames]
+    timeline = [(name, start, min(end, frames)) for name, start, end in timeline if start < frames]
     for joint, index in _P.items():
         angle = np.linalg.norm(poses[:, index], axis=1, keepdims=True)
         limit = joint_limit(joint)
