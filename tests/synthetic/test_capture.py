@@ -233,7 +233,17 @@ def test_fit_noise_scales_the_provided_fits_errors_and_keeps_the_default(anny_bo
         SynthConfig(out=tmp_path, fit_noise=-1.0)
 
 
-def test_range_of_motion_is_a_setting_of_the_built_in_actions_only(tmp_path):
+def test_range_of_motion_is_a_setting_of_the_built_in_actions_only(anny_body, tmp_path, caplog):
+    from avh.synthetic.capture import plan_capture
+    from avh.synthetic.performer import Performer
+
+    performer = Performer(anny_body, 1)
+    for frames, cut in ((60, True), (560, False)):
+        caplog.clear()
+        config = SynthConfig(out=tmp_path, frames=frames, range_of_motion=True)
+        plan = plan_capture(anny_body, performer, config, None)
+        assert plan.motion.timeline[1][0] == "rom_arms_out"
+        assert ("holds the range of motion only, up to its rom_arms_forward" in caplog.text) == cut
     assert "range_of_motion" not in SynthConfig(out=tmp_path).settings()  # an older capture resumes
     assert SynthConfig(out=tmp_path, range_of_motion=True).settings()["range_of_motion"] is True
     with pytest.raises(AvhError, match="walk.bvh: --range-of-motion"):

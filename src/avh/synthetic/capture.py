@@ -40,7 +40,7 @@ from avh.geometry.meshio import obj_faces_text, write_obj
 from avh.parallel import ExecutorConfig, map_frames
 from avh.resume import open_stage
 from avh.storage import write_exr, write_json, write_png
-from avh.synthetic.motion import FPS, SynthMotion, synthesize_motion
+from avh.synthetic.motion import ACTIONS, FPS, SynthMotion, synthesize_motion
 from avh.synthetic.performer import GroundTruth, Performer
 from avh.synthetic.scans import Remesh, Remesher, Segment, remesh, segment_maps
 
@@ -152,6 +152,13 @@ def plan_capture(body: AnnyBody, performer: Performer, config: SynthConfig, smpl
         motion = _motion_from_file(body, smpl, Path(str(config.motion)).name, config.frames)
     else:
         motion = synthesize_motion(body, shape, config.frames, config.seed, config.range_of_motion)
+        if config.range_of_motion and not {name for name, _, _ in motion.timeline} & set(ACTIONS):
+            log.warning(
+                "%s: --frames %d holds the range of motion only, up to its %s; no actions follow",
+                config.out,
+                config.frames,
+                motion.timeline[-1][0],
+            )
     n = len(motion.poses)
     truth = [
         FrameFit(motion.poses[f], motion.global_rotation[f], motion.translation[f], 1.0) for f in range(n)
