@@ -270,7 +270,10 @@ def _range_of_motion_moves(rig: _Rig) -> list[Move]:
 def range_of_motion(body: AnnyBody, shape: torch.Tensor) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
     """A range-of-motion sequence (T, 23, 3) and its timeline: each move rises from the rest pose to its
     range's ends and back, a short idle stretch before each."""
-    rig = _Rig(body.forward(torch.zeros(1, 23, 3), shape).joints[0].numpy())
+    return _range_of_motion(_Rig(body.forward(torch.zeros(1, 23, 3), shape).joints[0].numpy()))
+
+
+def _range_of_motion(rig: _Rig) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
     parts, timeline, frame = [], [], 0
     for name, seconds, joints in _range_of_motion_moves(rig):
         idle, length = int(0.2 * FPS), int(seconds * FPS)
@@ -313,7 +316,7 @@ def synthesize_motion(
     rng = np.random.default_rng([seed, 1])
     rest = body.forward(torch.zeros(1, 23, 3), shape).joints[0].numpy()
     rig = _Rig(rest)
-    rom, opening = range_of_motion(body, shape) if range_of_motion_first else (np.zeros((0, 23, 3)), [])
+    rom, opening = _range_of_motion(rig) if range_of_motion_first else (np.zeros((0, 23, 3)), [])
     timeline = plan_timeline(max(1, frames - len(rom)), rng)
     poses = np.zeros((timeline[-1][2], 23, 3))
     for name, start, end in timeline:
