@@ -127,7 +127,11 @@ def train_cmd(stage: TrainStageConfig, given: dict[str, dict[str, Any]]) -> None
 
 
 @app.command("evaluate")
-@config_options(Fields(EvaluateConfig, "config", arguments=("run",), skip=("executor",)), executor("config"))
+@config_options(
+    Fields(EvaluateConfig, "config", arguments=("run",), skip=("motion_options", "executor")),
+    Fields(MotionOptions, "motion_options", into=("config", "motion_options")),
+    executor("config"),
+)
 def evaluate_cmd(config: EvaluateConfig) -> None:
     """Evaluate a run's best model and two baselines on validation frames (and, on a synthetic capture,
     against the truth of held-out frames and novel poses); writes RUN/metrics.json."""

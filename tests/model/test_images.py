@@ -5,20 +5,27 @@ texture shifted; the ring of cameras sees the whole body; ``avh evaluate`` write
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from avh.body.motion import MotionOptions, read_motion
 from avh.capture.layout import read_capture
+from avh.errors import AvhError
 from avh.geometry.mesh import Mesh
 from avh.geometry.primitives import uv_sphere
 from avh.model import evaluate
-from avh.model.data import MapsSplits
+from avh.model.data import MapsSplits, open_dataset
 from avh.model.images import ImageEvaluation, pooled, ring, ssim_sum, tally
-from avh.model.truth import novel_poses, truth_dataset
+from avh.model.train import load_model
+from avh.model.truth import novel_dataset, novel_poses, truth_dataset
 from avh.render.raycast import Surface, render_views, textured
+from avh.report.page import comparison_section
 from avh.storage import read_json, read_png, write_json
 from avh.synthetic.oracle import TruthOracle
+
+MIXAMO = Path(__file__).resolve().parents[1] / "data" / "bvhtoolbox" / "test_freebvh.bvh"
 
 
 def checked_sphere(roll: int = 0) -> Mesh:
@@ -200,3 +207,61 @@ def test_evaluate_leaves_out_a_held_out_scan_cut_short(tiny_run, tiny_capture, t
         images = _evaluate(tiny_run / "run", dataset)
     assert images.sets["held_out"].poses == 1  # frame 0 alone
     assert f"{whole:06d}" in caplog.text and "left out of the image metrics" in caplog.text
+
+
+def test_evaluate_draws_the_novel_poses_from_a_motion_file(
+    tiny_run, oracle, anny_body, tiny_capture, tmp_path
+):
+    run = tiny_run / "run"
+    config = evaluate.EvaluateConfig(
+        run,
+        None,
+        "cpu",
+        truth_frames=0,
+        novel_poses=3,
+        novel_motion=MIXAMO,
+        image_poses=2,
+        image_cameras=2,
+        image_size=32,
+    )
+    result = evaluate.run(config)
+    novel = read_json(run / "metrics.json")["novel"]
+    assert novel["motion"] == str(MIXAMO) and novel["seed"] is None and novel["poses"] == 3
+    assert novel["motion_options"] == {
+        "world_up": None,
+        "world_front": None,
+        "person_id": None,
+        "joint_map": None,
+    }
+    assert f"3 novel poses (of the motion {MIXAMO})" in evaluate.report(result)
+    # the clip's own poses, retargeted onto the body, are the ones judged, in maps and in images
+    capture = read_capture(tiny_capture[0])
+    clip = read_motion(MIXAMO, MotionOptions(), anny_body)
+    poses, seed = novel_poses(oracle, capture, 3, motion=clip)
+    fresh, _ = novel_poses(oracle, capture, 3)
+    assert seed is None and np.abs(poses - fresh).max() > 0.1  # not the built-in actions' poses
+    assert np.abs(poses).max(axis=(1, 2)).min() > 0.3  # the dancer's bends, not the rest pose
+    truth, _ = novel_dataset(capture, 3, 16, capture.shape, motion=clip, oracle=oracle)
+    assert np.allclose(truth.pose.numpy(), poses)
+    train = open_dataset(tiny_run / "dataset").train
+    expected = evaluate.compare(load_model(run / "best.pt", "cpu"), train, truth)
+    for name, metrics in expected.items():
+        assert novel["metrics"][name] == pytest.approx(metrics)
+    assert ImageEvaluation.from_record(result.images).sets["novel"].poses == 2
+    # the report draws the same poses again from the record
+    html = comparison_section(run, tiny_run / "dataset", capture.root, 2, novel)
+    assert f"2 novel poses (of the motion {MIXAMO})" in html and "<h3>pose 2:" in html
+    gone = {**novel, "motion": str(tmp_path / "gone.bvh")}
+    html = comparison_section(run, tiny_run / "dataset", capture.root, 2, gone)
+    assert "gone.bvh: the novel poses&#x27; motion file is not there any more" in html
+
+
+def test_evaluate_refuses_a_motion_for_a_capture_without_truth(tiny_run, tiny_capture, tmp_path):
+    real = tmp_path / "capture"
+    shutil.copytree(tiny_capture[0], real, ignore=shutil.ignore_patterns("ground_truth"))
+    dataset = tmp_path / "dataset"
+    shutil.copytree(tiny_run / "dataset", dataset)
+    write_json(dataset / "dataset.json", {**read_json(dataset / "dataset.json"), "capture": str(real)})
+    config = evaluate.EvaluateConfig(tiny_run / "run", dataset, "cpu", novel_motion=MIXAMO)
+    with pytest.raises(AvhError, match="test_freebvh.bvh: novel poses are judged against the truth"):
+        evaluate.run(config)

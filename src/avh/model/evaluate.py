@@ -27,6 +27,7 @@ from avh import checks
 from avh.bake.stage import BakeResult
 from avh.body import BodyModel, load_body
 from avh.body.fit import posed_root
+from avh.body.motion import Motion, MotionOptions, read_motion
 from avh.capture.fits import fit_source
 from avh.capture.layout import Capture, read_capture
 from avh.dataset.index import DatasetIndex, read_index
@@ -148,6 +149,12 @@ class EvaluateConfig:
     """Synthetic captures: held-out frames to compare with the truth (0: none)."""
     novel_poses: int = 48
     """Synthetic captures: poses of a fresh motion to compare with the truth (0: none)."""
+    novel_motion: Path | None = None
+    """Synthetic captures: draw the novel poses from this motion (AMASS .npz, EasyMocap .json or a folder
+    of them, or BVH; put on the body as ``avh animate`` puts it) instead of a fresh motion of the
+    performer's built-in actions."""
+    motion_options: MotionOptions = field(default_factory=MotionOptions)
+    """How the novel poses' motion is read: its world's axes, EasyMocap's person, a BVH joint map."""
     image_poses: int = 16
     """Image-space metrics: held-out frames, and on a synthetic capture novel poses, rendered (each at
     most; 0: none)."""
@@ -178,7 +185,8 @@ class EvaluateResult:
     truth: dict[str, Any] = field(default_factory=dict)
     """Held-out frames against the truth: capture, gap, frames, metrics."""
     novel: dict[str, Any] = field(default_factory=dict)
-    """Novel poses against the truth: capture, seed, poses, reach, metrics, within_reach, beyond_reach."""
+    """Novel poses against the truth: capture, seed (None for those of a motion file), poses, reach,
+    metrics, within_reach, beyond_reach; for a motion file also motion and motion_options."""
     images: dict[str, Any] = field(default_factory=dict)
     """Image-space metrics: an :class:`~avh.model.images.ImageEvaluation` record (``from_record``)."""
 
@@ -209,6 +217,7 @@ def run(config: EvaluateConfig) -> EvaluateResult:
     result = EvaluateResult(str(dataset), splits.val_frames, model.resolution, compare(model, train, val))
     capture = read_capture(index.capture) if index.capture and Path(index.capture).is_dir() else None
     gap = SelectConfig.gap if index.gap is None else index.gap
+    motion = novel_motion(config, capture)
     if capture is not None and capture.has_ground_truth and max(config.truth_frames, config.novel_poses) > 0:
         result.truth, result.novel = against_truth(
             model,
@@ -220,7 +229,13 @@ def run(config: EvaluateConfig) -> EvaluateResult:
             config.truth_frames,
             config.novel_poses,
             config.executor,
+            motion,
         )
+        if motion is not None and result.novel:
+            result.novel |= {
+                "motion": str(config.novel_motion),
+                "motion_options": asdict(config.motion_options),
+            }
     if capture is not None and min(config.image_poses, config.image_cameras) > 0:
         judge = ImageJudge(
             load_body(capture.body_model),
@@ -231,13 +246,26 @@ def run(config: EvaluateConfig) -> EvaluateResult:
             config.image_size,
             where,
         )
-        images = image_quality(judge, train, capture, dataset, index, gap, config.image_poses)
+        images = image_quality(judge, train, capture, dataset, index, gap, config.image_poses, motion)
         if judge.picture is not None:
             write_png(run_dir / "images.png", judge.picture)
             images.picture = "images.png"
         result.images = asdict(images)
     write_json(run_dir / "metrics.json", asdict(result))
     return result
+
+
+def novel_motion(config: EvaluateConfig, capture: Capture | None) -> Motion | None:
+    """The motion ``config`` draws the novel poses from, read for the capture's body; None for a fresh
+    motion of the built-in actions. A motion is refused for a capture without ground truth."""
+    if config.novel_motion is None:
+        return None
+    if capture is None or not capture.has_ground_truth:
+        raise AvhError(
+            f"{config.novel_motion}: novel poses are judged against the truth, which only a synthetic "
+            "capture has"
+        )
+    return read_motion(config.novel_motion, config.motion_options, load_body(capture.body_model))
 
 
 def image_quality(
@@ -248,15 +276,17 @@ def image_quality(
     index: DatasetIndex,
     gap: int,
     count: int,
+    motion: Motion | None = None,
 ) -> ImageEvaluation:
     """The image-space metrics (:mod:`avh.model.images`) of ``judge``'s predictors on up to ``count``
     held-out frames (more than ``gap`` frames from every training frame, in a pose no training frame has)
-    and, on a synthetic capture, as many novel poses (those of the map metrics' fresh motion), those also
-    split by the training poses' reach (:func:`pose_reach`); the novel poses are judged first."""
+    and, on a synthetic capture, as many novel poses (those of the map metrics: a fresh motion, or
+    ``motion``), those also split by the training poses' reach (:func:`pose_reach`); the novel poses are
+    judged first."""
     sets = {}
     if capture.has_ground_truth:
         oracle = TruthOracle(capture)
-        poses, _ = novel_poses(oracle, capture, count)
+        poses, _ = novel_poses(oracle, capture, count, motion=motion)
         for pose in poses:
             judge.judge(pose, oracle.surface(pose))
         poses_at = torch.as_tensor(poses, device=train.pose.device)
@@ -343,10 +373,12 @@ def against_truth(
     truth_frames: int,
     novel_poses: int,
     executor: ExecutorConfig | int = 1,
+    motion: Motion | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The model and the baselines against the true maps of a synthetic ``capture``: ``truth`` on up to
-    ``truth_frames`` held-out frames, ``novel`` on ``novel_poses`` poses of a fresh motion (their truth
-    made on ``executor``), those also split by the training poses' reach (:func:`pose_reach`)."""
+    ``truth_frames`` held-out frames, ``novel`` on ``novel_poses`` poses of a fresh motion or of
+    ``motion`` (their truth made on ``executor``), those also split by the training poses' reach
+    (:func:`pose_reach`)."""
     where = train.pose.device
     truth: dict[str, Any] = {}
     novel: dict[str, Any] = {}
@@ -358,7 +390,9 @@ def against_truth(
                 model, train, truth_dataset(capture, frames, model.resolution, shape).to(where)
             )
     if novel_poses > 0:
-        poses, seed = novel_dataset(capture, novel_poses, model.resolution, shape, executor=executor)
+        poses, seed = novel_dataset(
+            capture, novel_poses, model.resolution, shape, executor=executor, motion=motion
+        )
         poses = poses.to(where)
         reach = pose_reach(train.pose)
         near = pose_distances(train.pose, poses.pose) <= reach
@@ -421,6 +455,13 @@ def farthest_text(part: dict[str, Any]) -> str:
     return f"; the joint farthest from the training poses' bends of it: {counts}"
 
 
+def novel_source(novel: dict[str, Any]) -> str:
+    """Where an evaluation's novel poses (its ``novel`` record) came from, as text."""
+    return (
+        f"of the motion {novel['motion']}" if "motion" in novel else f"a fresh motion, seed {novel['seed']}"
+    )
+
+
 def report(result: EvaluateResult) -> str:
     """The evaluation as Markdown: validation frames, then the truth when there is one."""
     text = f"validation frames {result.frames} (baked maps)\n\n{markdown_table(result.metrics)}"
@@ -433,8 +474,8 @@ def report(result: EvaluateResult) -> str:
     if result.novel:
         novel = result.novel
         text += (
-            f"\n\n{novel['poses']} novel poses (a fresh motion, seed {novel['seed']}), against the ground "
-            f"truth\n\n{markdown_table(novel['metrics'])}"
+            f"\n\n{novel['poses']} novel poses ({novel_source(novel)}), against the ground truth\n\n"
+            f"{markdown_table(novel['metrics'])}"
         )
         for name, where in (("within_reach", "within"), ("beyond_reach", "beyond")):
             if name in novel:

@@ -8,8 +8,8 @@ defined wherever the truth is; predicting them at the true pose measures the ava
 noise the provided fits leave in the baked maps.
 
 Two sets of held-out poses: the capture's own frames away from training (:func:`held_out_frames`), and
-*novel poses*, drawn from a fresh motion of the same performer whose truth the capture's generator makes
-again (:func:`novel_dataset`): poses that no frame of the capture has.
+*novel poses*, drawn from a fresh motion of the same performer, or from a motion file, whose truth the
+capture's generator makes again (:func:`novel_dataset`): poses that no frame of the capture has.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ import numpy as np
 from avh.body import load_body
 from avh.body.base import BodyModel
 from avh.body.fit import posed_root
+from avh.body.motion import Motion
+from avh.body.retarget import body_motion
 from avh.capture.layout import Capture, frame_name, read_capture, read_fit
 from avh.capture.truth import Truth, load_truth
 from avh.errors import AvhError
@@ -89,14 +91,15 @@ def novel_dataset(
     seed: int | None = None,
     oracle: TruthOracle | None = None,
     executor: ExecutorConfig | int = 1,
-) -> tuple[MapsDataset, int]:
-    """The true maps of ``count`` novel poses (:func:`novel_poses`), and the seed they were drawn with;
-    ``oracle``: the capture's, if one is at hand. The truth of each pose is made on ``executor``'s
-    workers (each builds the generator once)."""
+    motion: Motion | None = None,
+) -> tuple[MapsDataset, int | None]:
+    """The true maps of ``count`` novel poses (:func:`novel_poses`, of ``motion`` if given), and the seed
+    they were drawn with; ``oracle``: the capture's, if one is at hand. The truth of each pose is made on
+    ``executor``'s workers (each builds the generator once)."""
     capture = _synthetic(capture)
     body = load_body(capture.body_model)
     oracle = TruthOracle(capture) if oracle is None else oracle
-    poses, seed = novel_poses(oracle, capture, count, seed)
+    poses, seed = novel_poses(oracle, capture, count, seed, motion)
     work = [(k, pose, resolution) for k, pose in enumerate(poses)]
     inline = functools.partial(_true_maps, oracle)
     made = map_frames(_truth_in_worker, work, executor, _init_worker, (capture.root,), inline=inline)
@@ -106,18 +109,22 @@ def novel_dataset(
 
 
 def novel_poses(
-    oracle: TruthOracle, capture: Capture, count: int, seed: int | None = None
-) -> tuple[np.ndarray, int]:
+    oracle: TruthOracle, capture: Capture, count: int, seed: int | None = None, motion: Motion | None = None
+) -> tuple[np.ndarray, int | None]:
     """Up to ``count`` novel poses (N, 23, 3), and the seed they were drawn with: poses of a fresh motion
     of the capture's performer (the built-in actions with ``seed``, by default the capture's seed + 1),
-    evenly spaced inside its frames in motion (not standing still). Their truth comes from the capture's
-    generator run again (:class:`~avh.synthetic.oracle.TruthOracle`), checked first against the truth
-    it stored."""
+    or of ``motion`` (an SMPL motion, put on the capture's body as ``avh animate`` puts it; the seed is
+    then None), evenly spaced inside its frames in motion (not standing still). Their truth comes from
+    the capture's generator run again (:class:`~avh.synthetic.oracle.TruthOracle`), checked first
+    against the truth it stored."""
     known = true_poses(capture)
     moved = [f for f in capture.frames if np.abs(known[f]).max() > 0] or capture.frames
     oracle.check(capture, moved[0], known[moved[0]])
-    seed = int(oracle.settings["seed"]) + 1 if seed is None else seed
-    poses = oracle.motion(NOVEL_MOTION_FRAMES, seed).poses
+    if motion is None:
+        seed = int(oracle.settings["seed"]) + 1 if seed is None else seed
+        poses = oracle.motion(NOVEL_MOTION_FRAMES, seed).poses
+    else:
+        seed, poses = None, body_motion(motion, oracle.body).poses
     flat = poses.reshape(len(poses), -1)
     moving = 1 + np.flatnonzero(np.abs(np.diff(flat, axis=0)).max(1) > REPEAT_TOLERANCE)  # not standing still
     count = min(count, len(moving))

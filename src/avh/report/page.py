@@ -27,7 +27,7 @@ from avh.bake.stage import BakeResult, read_unaligned
 from avh.capture.ingest import ImportResult
 from avh.dataset.index import DatasetIndex, read_index
 from avh.errors import AvhError
-from avh.model.evaluate import EvaluateResult, farthest_text
+from avh.model.evaluate import EvaluateResult, farthest_text, novel_source
 from avh.model.images import ImageEvaluation, ImageSet
 from avh.model.sides import dataset_sides, sides_lines
 from avh.model.train import run_dataset
@@ -343,10 +343,7 @@ def evaluation_section(evaluation: EvaluateResult, run: Path) -> str:
     novel = evaluation.novel
     if novel:
         parts += [
-            _p(
-                f"{novel['poses']} novel poses of a fresh motion (seed {novel['seed']}), against the "
-                "ground truth:"
-            ),
+            _p(f"{novel['poses']} novel poses ({novel_source(novel)}), against the ground truth:"),
             metrics_table(novel["metrics"]),
         ]
         for key, where in (("within_reach", "within"), ("beyond_reach", "beyond")):
@@ -363,9 +360,11 @@ def evaluation_section(evaluation: EvaluateResult, run: Path) -> str:
     return _section("Evaluation", *parts)
 
 
-def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, seed: int | None) -> str:
-    """``count`` novel poses of a fresh motion (``seed``: the evaluation's), compared with their truth."""
+def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, novel: dict[str, Any]) -> str:
+    """``count`` of the evaluation's novel poses (its ``novel`` record: a fresh motion and its seed, or a
+    motion file), compared with their truth."""
     from avh.avatar.synthesize import load_run
+    from avh.body.motion import MotionOptions, read_motion
     from avh.capture.layout import read_capture
     from avh.model.data import downsample, open_dataset
     from avh.model.evaluate import mean_maps, model_predictor, nearest_frame
@@ -373,9 +372,16 @@ def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, 
     from avh.model.truth import novel_dataset
     from avh.report.figures import ERROR_SCALE_MM, comparison
 
+    title = "The avatar against the truth"
+    if "motion" in novel and not Path(novel["motion"]).exists():
+        return _section(title, _p(f"{novel['motion']}: the novel poses' motion file is not there any more."))
     loaded = load_run(run)
     train = downsample(open_dataset(dataset).train, loaded.resolution)
-    truth, seed = novel_dataset(read_capture(capture_dir), count, loaded.resolution, loaded.shape, seed)
+    motion = None
+    if "motion" in novel:
+        motion = read_motion(novel["motion"], MotionOptions(**novel["motion_options"]), loaded.body)
+    capture = read_capture(capture_dir)
+    truth, _ = novel_dataset(capture, count, loaded.resolution, loaded.shape, novel["seed"], motion=motion)
     distance, reach = pose_distances(train.pose, truth.pose).tolist(), pose_reach(train.pose)
     predictors = {
         "model": model_predictor(loaded.model),
@@ -384,7 +390,7 @@ def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, 
     }
     parts = [
         _p(
-            f"{count} poses of a fresh motion (seed {seed}): the avatar (the body in the pose plus the "
+            f"{count} novel poses ({novel_source(novel)}): the avatar (the body in the pose plus the "
             "displacement, with the texture) from the true maps, from the network and from both baselines, "
             "with each one's PSNR and mm on that pose. Below: the true texture map and each predictor's "
             f"displacement error in UV space (black 0, white ≥ {ERROR_SCALE_MM:.0f} mm)."
@@ -400,7 +406,7 @@ def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, 
             + "".join(figure(p.image, p.caption) for p in maps)
             + "</div>"
         )
-    return _section("The avatar against the truth", *parts)
+    return _section(title, *parts)
 
 
 def animation_section(animation: Path) -> str:
@@ -495,7 +501,7 @@ def run(config: ReportConfig) -> Path:
         evaluation = read_result(metrics, EvaluateResult)
         parts.append(evaluation_section(evaluation, run))
         if evaluation.novel and compared > 0 and capture_dir is not None:
-            parts.append(comparison_section(run, dataset, capture_dir, compared, evaluation.novel["seed"]))
+            parts.append(comparison_section(run, dataset, capture_dir, compared, evaluation.novel))
     if animation is not None:
         parts.append(animation_section(Path(animation)))
     if avatar is not None:
