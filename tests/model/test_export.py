@@ -8,12 +8,25 @@ from avh.model.export import OPS, export_onnx
 from avh.model.network import AVHNet
 
 
-@pytest.mark.parametrize(("base", "pose"), [("constant", "global"), ("mean", "global"), ("mean", "local")])
-def test_onnx_matches_torch(tmp_path, base, pose):
+@pytest.mark.parametrize(
+    ("base", "pose", "frame"),
+    [
+        ("constant", "global", "root"),
+        ("mean", "global", "root"),
+        ("mean", "local", "root"),
+        ("mean", "local", "skinned"),
+    ],
+)
+def test_onnx_matches_torch(tmp_path, base, pose, frame):
     torch.manual_seed(0)
-    model = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16, base=base, pose=pose)
+    model = AVHNet(
+        n_joints=3, fc=4, latent=16, resolution=16, hidden=16, base=base, pose=pose, displacement_frame=frame
+    )
     if pose == "local":
         model.set_pose_mask((torch.rand(16, 3) > 0.5).float())
+    if frame == "skinned":  # a root, a chain of two joints and a second child of the root, blended weights
+        weights = torch.rand(4, 16, 16)
+        model.set_skinning(weights / weights.sum(0), torch.tensor([-1, 0, 1, 0]))
     if base == "mean":
         model.set_base(torch.rand(3, 16, 16), torch.randn(3, 16, 16) * 0.01, torch.rand(1, 16, 16) > 0.3)
         for decoder in (model.texture, model.displacement):  # non-zero offsets

@@ -15,6 +15,7 @@ from avh.avatar.synthesize import Run
 from avh.body.fit import FrameFit
 from avh.capture.layout import write_fit
 from avh.errors import AvhError
+from avh.model.frames import skinning_image
 from avh.model.locality import pose_mask
 from avh.model.network import AVHNet
 from avh.viewer import VIEWER_DIR, check_viewer
@@ -65,10 +66,16 @@ def chromium(node) -> str:
 def viewer_run(tmp_path_factory, anny_body) -> Run:
     """A run of random weights at 16² (the viewer's tests compare the browser with Python), its last
     convolutions' weights ×100 so that the maps vary over the texels (mm, not µm): a wrong lookup shows.
-    Its pose conditioning is local (the cpu preset's), whose graph has the most operators."""
+    Its pose conditioning is local and its displacement frames skinned (the cpu preset's), whose graph
+    has the most operators."""
     torch.manual_seed(0)
-    model = AVHNet(fc=4, latent=16, resolution=16, hidden=16, pose="local").eval()
+    model = AVHNet(
+        fc=4, latent=16, resolution=16, hidden=16, pose="local", displacement_frame="skinned"
+    ).eval()
     model.set_pose_mask(torch.from_numpy(pose_mask(anny_body, 4, 3)))
+    model.set_skinning(
+        torch.from_numpy(skinning_image(anny_body, 16)), torch.as_tensor(anny_body.joint_parents)
+    )
     with torch.no_grad():
         for decoder in (model.texture, model.displacement):
             [*_, last] = (m for m in decoder.modules() if isinstance(m, torch.nn.Conv2d))

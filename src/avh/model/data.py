@@ -10,7 +10,7 @@ On disk: a dataset folder, ``dataset.json`` (:mod:`avh.dataset.index`) and each 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +23,7 @@ from torch.utils.data import Dataset
 from avh.bake.maps import frame_dir, read_maps, write_maps
 from avh.dataset.index import DatasetIndex, Split, read_index, write_index
 from avh.errors import AvhError
+from avh.model.frames import to_local
 from avh.model.network import DISPLACEMENT_RANGE
 
 KEYS = ("pose", "texture", "displacement", "confidence", "visibility", "valid")
@@ -220,8 +221,10 @@ OBSERVED = 0.5
 """κ at or above which a frame counts as having seen a texel."""
 
 
-def average_maps(data: Frames) -> AverageMaps:
-    """The per-texel mean maps of ``data``'s frames and the texels they saw (:class:`AverageMaps`)."""
+def average_maps(data: Frames, frames: Callable[[torch.Tensor], torch.Tensor] | None = None) -> AverageMaps:
+    """The per-texel mean maps of ``data``'s frames and the texels they saw (:class:`AverageMaps`);
+    ``frames``: a pose (1, J, 3) → its texels' frames (1, R, R, 3, 3), which the displacement is averaged
+    in (:mod:`avh.model.frames`; default the root frame, the maps' own)."""
     if len(data) == 0:
         raise AvhError("cannot average the maps of an empty dataset")
     first = data[0]
@@ -236,7 +239,10 @@ def average_maps(data: Frames) -> AverageMaps:
         valid_inlier = (item["displacement"].abs() <= DISPLACEMENT_RANGE).all(0, keepdim=True) & item["valid"]
         inlier = valid_inlier.float()
         texture_sum += item["texture"]
-        displacement_sum += item["displacement"] * inlier
+        displacement = item["displacement"]
+        if frames is not None:
+            displacement = to_local(frames(item["pose"][None]), displacement[None])[0]
+        displacement_sum += displacement * inlier
         count += inlier
         observed |= item["valid"] & (item["confidence"] >= OBSERVED)
     return AverageMaps(texture_sum / len(data), displacement_sum / count.clamp_min(1), observed)

@@ -3,7 +3,8 @@
 Metrics, pooled over all evaluated frames: the training losses (masked MSE), texture PSNR over valid
 texels with κ ≥ 0.5, and the mean displacement error (Euclidean, mm) over valid texels with w ≥ 0.5 whose
 target is no outlier. Baselines: the maps of the training frame nearest in pose (Euclidean distance of the
-sin/cos encodings) and the per-texel mean of the training maps (displacement: mean of valid inliers).
+sin/cos encodings) and the per-texel mean of the training maps (displacement: mean of valid inliers),
+their displacement carried in the model's frames (a skinned network's: :mod:`avh.model.frames`).
 On a synthetic capture the same metrics are also taken against the true maps of held-out frames and of
 novel poses (:mod:`avh.model.truth`). On any capture, image-space metrics (:mod:`avh.model.images`) compare
 renders of each predictor's avatar with renders of the truth: on a synthetic capture its true surface in
@@ -37,6 +38,7 @@ from avh.geometry.engine import RayEngine
 from avh.geometry.mesh import diagonal
 from avh.geometry.meshio import load_scan
 from avh.model.data import MapsDataset, average_maps, downsample, open_dataset
+from avh.model.frames import to_local, to_root
 from avh.model.images import ImageEvaluation, ImageJudge
 from avh.model.losses import avh_loss
 from avh.model.network import DISPLACEMENT_RANGE, AVHNet, encode_pose
@@ -54,25 +56,35 @@ METRICS = ("loss", "texture_loss", "displacement_loss", "psnr_db", "displacement
 CONFIDENT = 0.5
 
 
-def nearest_frame(train: MapsDataset) -> Predictor:
-    """Predict the maps of the training frame whose encoded pose is nearest."""
+Frames = Callable[[torch.Tensor], torch.Tensor]
+"""A pose (B, J, 3) → its texels' frames (B, R, R, 3, 3) that a baseline carries its displacement in, as
+the model does (:meth:`AVHNet.frames`)."""
+
+
+def nearest_frame(train: MapsDataset, frames: Frames | None = None) -> Predictor:
+    """Predict the maps of the training frame whose encoded pose is nearest; with ``frames``, its
+    displacement carried in them from that frame's pose to the new one."""
     codes = encode_pose(train.pose)
 
     def predict(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         nearest = torch.cdist(encode_pose(pose), codes).argmin(1)
         batch = train.batch(nearest)
-        return batch["texture"], batch["displacement"]
+        if frames is None:
+            return batch["texture"], batch["displacement"]
+        return batch["texture"], to_root(frames(pose), to_local(frames(batch["pose"]), batch["displacement"]))
 
     return predict
 
 
-def mean_maps(train: MapsDataset) -> Predictor:
-    """Predict the same maps for every pose: the per-texel mean of the training maps."""
-    texture, displacement, _ = average_maps(train)
+def mean_maps(train: MapsDataset, frames: Frames | None = None) -> Predictor:
+    """Predict the same maps for every pose: the per-texel mean of the training maps; with ``frames``,
+    the displacement's taken in them (the same in every pose there, as a skinned static avatar's)."""
+    texture, displacement, _ = average_maps(train, frames)
 
     def predict(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         n = len(pose)
-        return texture.expand(n, -1, -1, -1), displacement.expand(n, -1, -1, -1)
+        mean = displacement.expand(n, -1, -1, -1)
+        return texture.expand(n, -1, -1, -1), mean if frames is None else to_root(frames(pose), mean)
 
     return predict
 
@@ -121,12 +133,13 @@ def evaluate(predict: Predictor, data: MapsDataset, batch_size: int = 8) -> dict
 
 
 def predictors(model: AVHNet, train: MapsDataset) -> dict[str, Predictor]:
-    """The model and both baselines."""
+    """The model and both baselines, which carry their displacement in the model's frames."""
     model.eval()
+    frames = model.frames if model.displacement_frame == "skinned" else None
     return {
         "model": model_predictor(model),
-        "nearest_frame": nearest_frame(train),
-        "mean_maps": mean_maps(train),
+        "nearest_frame": nearest_frame(train, frames),
+        "mean_maps": mean_maps(train, frames),
     }
 
 

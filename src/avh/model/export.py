@@ -3,7 +3,7 @@
 The TorchScript exporter (``dynamo=False``) writes the weights inside the file and folds batch norm; the
 graph uses only Flatten, Sin, Cos, Concat, Gemm, Relu, Unsqueeze, Mul, Add, ConvTranspose, Conv and Tanh
 (plus Constant and Identity); a ``base="mean"`` network adds Clip, a ``pose="local"`` one MatMul, Transpose
-and Reshape (:data:`OPS`).
+and Reshape, a ``displacement_frame="skinned"`` one Sub, Div, Sqrt, ReduceSum and Gather (:data:`OPS`).
 Inputs ``pose`` (B, J, 3) axis-angle; outputs ``texture`` (B, 3, R, R) in [0, 1] and ``displacement``
 (B, 3, R, R) in metres.
 """
@@ -25,7 +25,7 @@ OPSETS = (7, 20)
 """The opsets the export writes: Sin needs 7, torch's TorchScript exporter goes up to 20."""
 OPS = frozenset(
     "Flatten Sin Cos Concat Gemm Relu Unsqueeze Mul Add ConvTranspose Conv Tanh Constant Identity Clip "
-    "MatMul Transpose Reshape".split()
+    "MatMul Transpose Reshape Sub Div Sqrt ReduceSum Gather".split()
 )
 """Every ONNX operator an exported network may use (all of them in Unity Sentis and onnxruntime-web)."""
 
@@ -36,6 +36,8 @@ def export_onnx(model: AVHNet, path: str | os.PathLike, opset: int = 15) -> None
     pose = torch.zeros(1, model.n_joints, 3, device=next(model.parameters()).device)
     with atomic_path(path) as tmp, warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
+        # a skinned network's joint parents: constants of the body model, rightly traced as constants
+        warnings.filterwarnings("ignore", "Converting a tensor to a Python list", torch.jit.TracerWarning)
         torch.onnx.export(
             model,
             (pose,),

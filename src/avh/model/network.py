@@ -1,7 +1,9 @@
 """The pose-to-maps network: sin/cos pose encoding, MLP, a learned feature cuboid gated by the latent
 pose, and two convolutional decoders (texture, displacement) that upsample it to the map resolution.
 Beyond the paper, ``pose="local"`` gives each cell of the cuboid its own latent code, from the joints near
-its part of the body only (:mod:`avh.model.locality`); the parameters are the same.
+its part of the body only (:mod:`avh.model.locality`); the parameters are the same. And
+``displacement_frame="skinned"`` predicts each texel's displacement in its skinned frame, turned into the
+root frame at the output (:mod:`avh.model.frames`).
 
 The reading of the paper that reproduces every parameter count of its Table 1 (docs/design.md §3):
 ``z = MLP(sin θ, cos θ)``; cuboid ``z[:, :, None, None] · F`` with F learned, (latent, fc, fc); each decoder
@@ -20,6 +22,7 @@ from torch import nn
 
 from avh import checks
 from avh.errors import AvhError, OptionError
+from avh.model.frames import texel_frames, to_root
 
 DISPLACEMENT_RANGE = 0.05
 """Metres: tanh's ±1 maps to ±5 cm, the paper's outlier limit."""
@@ -27,9 +30,11 @@ DISPLACEMENT_RANGE = 0.05
 Upsample = Literal["transpose", "bilinear"]
 Base = Literal["constant", "mean"]
 PoseConditioning = Literal["global", "local"]
+DisplacementFrame = Literal["root", "skinned"]
 UPSAMPLE: tuple[Upsample, ...] = ("transpose", "bilinear")
 BASES: tuple[Base, ...] = ("constant", "mean")
 POSE_CONDITIONING: tuple[PoseConditioning, ...] = ("global", "local")
+DISPLACEMENT_FRAMES: tuple[DisplacementFrame, ...] = ("root", "skinned")
 
 
 @dataclass
@@ -57,6 +62,10 @@ class ModelConfig:
     (each cell's code sees only the joints near the bones that skin it, :mod:`avh.model.locality`)."""
     pose_rings: int = 3
     """With pose 'local': how many edges of the kinematic tree a cell's joints reach from its bones."""
+    displacement_frame: DisplacementFrame = "root"
+    """Where the decoder's displacement is: 'root' (the paper: the body's root frame, as the maps are)
+    or 'skinned' (each texel's skinned frame, which moves with the bones, :mod:`avh.model.frames`); the
+    output is in the root frame either way."""
 
     def __post_init__(self) -> None:
         checks.at_least(self, 1, "fc", "latent", "hidden", "n_joints")
@@ -65,6 +74,7 @@ class ModelConfig:
         checks.one_of(self, "upsample", UPSAMPLE)
         checks.one_of(self, "base", BASES)
         checks.one_of(self, "pose", POSE_CONDITIONING)
+        checks.one_of(self, "displacement_frame", DISPLACEMENT_FRAMES)
 
     def check_sizes(self) -> int:
         """The decoders' upsampling stages (:func:`decoder_stages`): fc, latent and resolution checked
@@ -135,6 +145,8 @@ class AVHNet(nn.Module):
     displacement_base: torch.Tensor
     observed: torch.Tensor
     pose_features: torch.Tensor
+    skinning: torch.Tensor
+    joint_parents: torch.Tensor
 
     def __init__(
         self,
@@ -146,6 +158,7 @@ class AVHNet(nn.Module):
         upsample: Upsample = "transpose",
         base: Base = "constant",
         pose: PoseConditioning = "global",
+        displacement_frame: DisplacementFrame = "root",
     ) -> None:
         super().__init__()
         stages = decoder_stages(fc, latent, resolution)
@@ -155,6 +168,8 @@ class AVHNet(nn.Module):
             raise AvhError(f"base must be 'constant' or 'mean', got {base!r}")
         if pose not in POSE_CONDITIONING:
             raise AvhError(f"pose must be 'global' or 'local', got {pose!r}")
+        if displacement_frame not in DISPLACEMENT_FRAMES:
+            raise AvhError(f"displacement_frame must be 'root' or 'skinned', got {displacement_frame!r}")
         self.n_joints, self.fc, self.latent, self.resolution = n_joints, fc, latent, resolution
         self.mlp = nn.Sequential(
             nn.Linear(6 * n_joints, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent)
@@ -175,6 +190,10 @@ class AVHNet(nn.Module):
         self.pose = pose
         if pose == "local":  # a buffer set once from the body model (set_pose_mask); all joints until then
             self.register_buffer("pose_features", torch.ones(fc * fc, 6 * n_joints))
+        self.displacement_frame = displacement_frame
+        if displacement_frame == "skinned":  # buffers set once from the body model (set_skinning)
+            self.register_buffer("skinning", torch.zeros(n_joints + 1, resolution, resolution))
+            self.register_buffer("joint_parents", torch.arange(-1, n_joints))
 
     @classmethod
     def from_config(cls, config: ModelConfig) -> AVHNet:
@@ -187,12 +206,14 @@ class AVHNet(nn.Module):
             config.upsample,
             config.base,
             config.pose,
+            config.displacement_frame,
         )
 
     def set_base(self, texture: torch.Tensor, displacement: torch.Tensor, observed: torch.Tensor) -> None:
         """Set what a ``base="mean"`` network predicts offsets from: the mean texture and displacement
-        (3, R, R); ``observed`` (1, R, R) bool marks the texels that the training data saw, the only ones
-        whose offsets the data can teach (elsewhere the output is the base)."""
+        (3, R, R), a skinned network's in its texels' frames (:func:`avh.model.data.average_maps`);
+        ``observed`` (1, R, R) bool marks the texels that the training data saw, the only ones whose
+        offsets the data can teach (elsewhere the output is the base)."""
         if self.base != "mean":
             raise AvhError("only a network with base='mean' has base maps")
         self.texture_base.copy_(texture)
@@ -209,6 +230,26 @@ class AVHNet(nn.Module):
             raise AvhError(f"pose mask has shape {tuple(joint_mask.shape)}, expected {expected}")
         self.pose_features.copy_(feature_mask(joint_mask))
 
+    def set_skinning(self, weights: torch.Tensor, parents: torch.Tensor) -> None:
+        """Set a ``displacement_frame="skinned"`` network's texels' skinning weights (n_joints + 1, R, R),
+        over the body's joints with the root first (:func:`avh.model.frames.skinning_image`), and each
+        joint's parent (n_joints + 1,), -1 for the root."""
+        if self.displacement_frame != "skinned":
+            raise AvhError("only a network with displacement_frame='skinned' has skinning weights")
+        if tuple(weights.shape) != tuple(self.skinning.shape) or tuple(parents.shape) != (self.n_joints + 1,):
+            raise AvhError(
+                f"skinning weights {tuple(weights.shape)} and parents {tuple(parents.shape)}, expected "
+                f"{tuple(self.skinning.shape)} and ({self.n_joints + 1},)"
+            )
+        self.skinning.copy_(weights)
+        self.joint_parents.copy_(parents)
+
+    def frames(self, pose: torch.Tensor) -> torch.Tensor:
+        """(B, R, R, 3, 3) a ``displacement_frame="skinned"`` network's texels' frames for ``pose``."""
+        if self.displacement_frame != "skinned":
+            raise AvhError("only a network with displacement_frame='skinned' has skinned frames")
+        return texel_frames(pose, self.skinning, [int(p) for p in self.joint_parents.tolist()])
+
     def cuboid(self, pose: torch.Tensor) -> torch.Tensor:
         """The feature cuboid (B, latent, fc, fc) that both decoders start from."""
         features = encode_pose(pose)
@@ -222,9 +263,13 @@ class AVHNet(nn.Module):
         cuboid = self.cuboid(pose)
         texture, displacement = self.texture(cuboid), self.displacement(cuboid) * DISPLACEMENT_RANGE
         if self.base == "constant":
-            return (texture + 1) * 0.5, displacement
-        texture = (self.texture_base + 0.5 * self.observed * texture).clamp(0, 1)
-        return texture, self.displacement_base + self.observed * displacement
+            texture = (texture + 1) * 0.5
+        else:
+            texture = (self.texture_base + 0.5 * self.observed * texture).clamp(0, 1)
+            displacement = self.displacement_base + self.observed * displacement
+        if self.displacement_frame == "skinned":
+            displacement = to_root(self.frames(pose), displacement)
+        return texture, displacement
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import functools
 import io
 import math
 import os
@@ -48,6 +49,7 @@ from avh.model.data import (
     open_frames,
 )
 from avh.model.distributed import on_main_first, resolve_device, setup, synchronise_batch_norm, teardown
+from avh.model.frames import Skinning, skinning_image, texel_frames
 from avh.model.locality import pose_mask
 from avh.model.losses import avh_loss
 from avh.model.mirror import Mirror, MirroredFrames, body_mirror, with_mirrored
@@ -199,15 +201,26 @@ def _open_session(
     rt: Runtime,
     last: Path | None,
     pose_mask: torch.Tensor | None,
+    skinning: Skinning | None,
 ) -> _Session:
     """The model, its optimiser and schedule, started afresh or (``last``: a checkpoint) resumed;
-    ``pose_mask``: a ``pose="local"`` network's (:meth:`AVHNet.set_pose_mask`)."""
+    ``pose_mask``: a ``pose="local"`` network's (:meth:`AVHNet.set_pose_mask`); ``skinning``: a
+    ``displacement_frame="skinned"`` network's (:meth:`AVHNet.set_skinning`), whose mean displacement is
+    then taken in the texels' skinned frames."""
     if proc.device.type == "cuda":
         torch.backends.cudnn.benchmark = True  # fixed shapes: pick the fastest convolution algorithms once
     torch.manual_seed(config.seed)
     net = AVHNet.from_config(model_config).to(proc.device)
+    frames = None
+    if model_config.displacement_frame == "skinned":
+        if skinning is None:
+            raise AvhError(
+                "a network with skinned displacement frames needs the skinning (from the body model)"
+            )
+        net.set_skinning(*(t.to(proc.device) for t in skinning))
+        frames = functools.partial(texel_frames, weights=skinning[0], parents=skinning[1].tolist())
     if model_config.base == "mean":
-        net.set_base(*(maps.to(proc.device) for maps in average_maps(train_data)))
+        net.set_base(*(maps.to(proc.device) for maps in average_maps(train_data, frames)))
     if model_config.pose == "local":
         if pose_mask is None:
             raise AvhError("a network with local pose conditioning needs its pose mask (from the body model)")
@@ -271,13 +284,15 @@ def train(
     force: bool = False,
     pose_mask: torch.Tensor | None = None,
     mirror: Mirror | None = None,
+    skinning: Skinning | None = None,
 ) -> TrainResult:
     """Train an :class:`AVHNet` on ``train_data``, validating on ``val_data`` every epoch, into ``out``:
     afresh (a folder holding a run with other settings is refused unless ``force``: it starts over), or,
     with ``resume``, from the run's last checkpoint. Training stops at an epoch whose loss is not
     finite. ``pose_mask``: which joints each cuboid cell sees, for ``pose="local"``
     (:func:`avh.model.locality.pose_mask`); ``mirror``: the body's, for ``config.mirror``
-    (:func:`avh.model.mirror.body_mirror`)."""
+    (:func:`avh.model.mirror.body_mirror`); ``skinning``: the body's texels' skinning weights and its
+    joints' parents, for ``displacement_frame="skinned"`` (:func:`dataset_skinning`)."""
     out = Path(out)
     proc = setup(config.device)
     if config.batch_size % proc.world:
@@ -301,7 +316,9 @@ def train(
             record = {"model": dataclasses.asdict(model_config), "train": dataclasses.asdict(config)}
             write_json(out / "config.json", record | {"dataset": dataset_path})
         last = last_path if resume else None
-        return _train(train_data, val_data, model_config, config, out, proc, last, stack, pose_mask, mirror)
+        return _train(
+            train_data, val_data, model_config, config, out, proc, last, stack, pose_mask, mirror, skinning
+        )
 
 
 def _train(
@@ -315,12 +332,13 @@ def _train(
     stack: contextlib.ExitStack,
     pose_mask: torch.Tensor | None,
     mirror: Mirror | None,
+    skinning: Skinning | None,
 ) -> TrainResult:
     """The epochs of :func:`train` (``last_path``: the checkpoint to resume from); ``stack`` closes what
     they open. The network's base maps are those of the training frames themselves, not mirrored."""
     rt = runtime(config, proc.device)
     last = out / "checkpoints" / "last.pt"
-    session = _open_session(train_data, model_config, config, proc, rt, last_path, pose_mask)
+    session = _open_session(train_data, model_config, config, proc, rt, last_path, pose_mask, skinning)
     state = session.state
     frames = with_mirrored(train_data, mirror) if config.mirror and mirror is not None else train_data
     n_train, n_val = len(frames), len(val_data)
@@ -402,9 +420,16 @@ def run(config: TrainStageConfig) -> TrainResult:
     model_config = dataclasses.replace(model_config, n_joints=train_data.n_joints)
     mask = dataset_pose_mask(config.dataset, model_config) if model_config.pose == "local" else None
     mirror = dataset_mirror(config.dataset, model_config) if config.train.mirror else None
+    skinning = (
+        dataset_skinning(config.dataset, model_config)
+        if model_config.displacement_frame == "skinned"
+        else None
+    )
     dataset = str(Path(config.dataset).resolve())
     out, resume, force = config.out, config.resume, config.force
-    return train(train_data, val_data, model_config, config.train, out, resume, dataset, force, mask, mirror)
+    return train(
+        train_data, val_data, model_config, config.train, out, resume, dataset, force, mask, mirror, skinning
+    )
 
 
 def dataset_body(dataset: str | os.PathLike, model_config: ModelConfig, needs: str) -> BodyModel:
@@ -425,6 +450,14 @@ def dataset_pose_mask(dataset: str | os.PathLike, model_config: ModelConfig) -> 
     """The pose mask of a ``pose="local"`` network on ``dataset``, from the body model its index names."""
     body = dataset_body(dataset, model_config, "local pose conditioning (--pose local)")
     return torch.from_numpy(pose_mask(body, model_config.fc, model_config.pose_rings))
+
+
+def dataset_skinning(dataset: str | os.PathLike, model_config: ModelConfig) -> Skinning:
+    """The texels' skinning weights (J, R, R) at the model's resolution and the joints' parents (J,) of
+    a ``displacement_frame="skinned"`` network on ``dataset``, from the body model its index names."""
+    body = dataset_body(dataset, model_config, "skinned displacement frames (--displacement-frame skinned)")
+    weights = torch.from_numpy(skinning_image(body, model_config.resolution))
+    return weights, torch.as_tensor(body.joint_parents, dtype=torch.int64)
 
 
 def dataset_mirror(dataset: str | os.PathLike, model_config: ModelConfig) -> Mirror:

@@ -367,7 +367,7 @@ def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, 
     from avh.body.motion import MotionOptions, read_motion
     from avh.capture.layout import read_capture
     from avh.model.data import downsample, open_dataset
-    from avh.model.evaluate import mean_maps, model_predictor, nearest_frame
+    from avh.model.evaluate import predictors as evaluate_predictors
     from avh.model.reach import pose_distances, pose_reach
     from avh.model.truth import novel_dataset
     from avh.report.figures import ERROR_SCALE_MM, comparison
@@ -383,11 +383,7 @@ def comparison_section(run: Path, dataset: Path, capture_dir: Path, count: int, 
     capture = read_capture(capture_dir)
     truth, _ = novel_dataset(capture, count, loaded.resolution, loaded.shape, novel["seed"], motion=motion)
     distance, reach = pose_distances(train.pose, truth.pose).tolist(), pose_reach(train.pose)
-    predictors = {
-        "model": model_predictor(loaded.model),
-        "nearest frame": nearest_frame(train),
-        "mean maps": mean_maps(train),
-    }
+    predictors = {name.replace("_", " "): p for name, p in evaluate_predictors(loaded.model, train).items()}
     parts = [
         _p(
             f"{count} novel poses ({novel_source(novel)}): the avatar (the body in the pose plus the "
