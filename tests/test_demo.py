@@ -27,7 +27,15 @@ TINY_PRESET = {
     "bake": {"resolution": 32},
     "fit": {"shape_frames": 3, "rounds": 2},
     "select": {"train": 4, "val": 2, "gap": 1},
-    "model": {"fc": 4, "latent": 16, "resolution": 16, "hidden": 32, "base": "mean", "pose": "local"},
+    "model": {
+        "fc": 4,
+        "latent": 16,
+        "resolution": 16,
+        "hidden": 32,
+        "base": "mean",
+        "pose": "local",
+        "displacement_frame": "skinned",
+    },
     "train": {"epochs": 2, "batch_size": 4, "progress": False, "tensorboard": False, "mirror": True},
     "evaluate": {"image_poses": 2, "image_cameras": 2, "image_size": 32},
 }

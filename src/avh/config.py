@@ -11,7 +11,9 @@ poses to learn from are what the network lacks on new poses (a 12-second capture
 lead over the mean maps on them), while the paper's 100 frames add little at this size for 40% more time.
 It also trains on every frame mirrored left–right (``mirror=True``, :mod:`avh.model.mirror`): the
 capture's actions bend some joints on one side only, and the mirrored frames cut the displacement error
-on new poses beyond the training poses' reach from 2.45 to 1.56 mm (benchmarks/RESULTS.md).
+on new poses beyond the training poses' reach from 2.45 to 1.56 mm. Its displacement moves with the bones
+(``displacement_frame="skinned"``, :mod:`avh.model.frames`), which cuts the error on real motions' poses
+from 6.6 to 2.7 mm (benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -30,7 +32,15 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     },
     "cpu": {
         "bake": {"resolution": 256},
-        "model": {"fc": 16, "latent": 128, "resolution": 128, "hidden": 256, "base": "mean", "pose": "local"},
+        "model": {
+            "fc": 16,
+            "latent": 128,
+            "resolution": 128,
+            "hidden": 256,
+            "base": "mean",
+            "pose": "local",
+            "displacement_frame": "skinned",
+        },
         "train": {"epochs": 150, "batch_size": 8, "lr": 0.00131, "gamma": 0.99, "mirror": True},
         "select": {"train": 60, "val": 10, "gap": 3},
         "capture": {"frames": 900, "atlas_res": 1024, "triangles": 40_000},
