@@ -167,6 +167,48 @@ def test_data_that_is_not_finite_is_refused_before_training(tmp_path, tiny_split
     assert not (tmp_path / "run").exists()
 
 
+def test_a_skinned_model_starts_from_the_mean_in_its_texels_frames(tmp_path, tiny_splits, tiny_config):
+    from functools import partial
+
+    from avh.model.data import average_maps
+    from avh.model.frames import texel_frames
+    from avh.storage import read_json
+
+    weights = torch.rand(4, 16, 16)
+    skinning = (weights / weights.sum(0), torch.tensor([-1, 0, 1, 0]))  # a chain of two, a second child
+    model_config = ModelConfig(
+        fc=4, latent=16, resolution=16, hidden=16, n_joints=3, base="mean", displacement_frame="skinned"
+    )
+    with pytest.raises(AvhError, match="needs the skinning"):
+        train(tiny_splits.train, tiny_splits.val, model_config, tiny_config(epochs=1), tmp_path / "none")
+    train(
+        tiny_splits.train,
+        tiny_splits.val,
+        model_config,
+        tiny_config(epochs=1),
+        tmp_path / "run",
+        skinning=skinning,
+    )
+    model = load_model(tmp_path / "run" / "best.pt")
+    frames = partial(texel_frames, weights=skinning[0], parents=[-1, 0, 1, 0])
+    skinned, root = average_maps(tiny_splits.train, frames), average_maps(tiny_splits.train)
+    torch.testing.assert_close(model.displacement_base, skinned.displacement)
+    assert (skinned.displacement - root.displacement).abs().max() > 1e-4  # another frame, another mean
+    torch.testing.assert_close(model.skinning, skinning[0])
+    settings = read_json(tmp_path / "run" / "settings.json")["settings"]
+    assert settings["model"]["displacement_frame"] == "skinned"
+    train(
+        tiny_splits.train,
+        tiny_splits.val,
+        ModelConfig(fc=4, latent=16, resolution=16, hidden=16, n_joints=3),
+        tiny_config(epochs=1),
+        tmp_path / "root",
+    )
+    assert (
+        "displacement_frame" not in read_json(tmp_path / "root" / "settings.json")["settings"]["model"]
+    )  # older runs resume
+
+
 def test_resume_needs_a_checkpoint_and_force_starts_over(tmp_path, tiny_splits, tiny_model, tiny_config):
     run = tmp_path / "run"
     with pytest.raises(AvhError, match=r"--resume, but the run has no checkpoint"):

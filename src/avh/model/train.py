@@ -125,10 +125,14 @@ OWNED = ("config.json", "checkpoints", "best.pt", "log.csv", "tensorboard", "met
 
 def train_settings(model: ModelConfig, config: TrainConfig, dataset: str | None) -> dict[str, Any]:
     """What a run's results depend on: the dataset (its index's digest), the model, and the training
-    settings that a resumed run may not change."""
+    settings that a resumed run may not change. The model's root displacement frame (the default) is
+    left out, so that a run trained before that setting existed still resumes."""
     index = None if dataset is None else files_digest([Path(dataset) / INDEX])
     train = {k: v for k, v in dataclasses.asdict(config).items() if k not in RESUMABLE}
-    return {"dataset": dataset, "dataset_index": index, "model": dataclasses.asdict(model), "train": train}
+    network = dataclasses.asdict(model)
+    if network["displacement_frame"] == "root":
+        del network["displacement_frame"]
+    return {"dataset": dataset, "dataset_index": index, "model": network, "train": train}
 
 
 @dataclass
