@@ -313,6 +313,22 @@ def test_train_synthetic(tiny_capture, tmp_path):
     assert (tmp_path / "run_mean_2_true" / "metrics.json").is_file()
 
 
+def test_novel_sets(tiny_capture, tmp_path):
+    """A run of train_synthetic.py, judged on its novel poses and a real motion's, five predictors each."""
+    args = ["--capture", tiny_capture[0], "--out", tmp_path, "--fits", "true", "--train", 2, "--val", 1]
+    args += ["--gap", 0, "--epochs", 1, "--bases", "mean", "--workers", 1, "--bake-res", 32]
+    args += ["--model-res", 32, "--truth-frames", 0, "--novel-poses", 0, "--image-poses", 0]
+    bench("train_synthetic.py", *args)
+    motion = ROOT / "tests" / "data" / "bvhtoolbox" / "test_freebvh.bvh"
+    stdout = bench("novel_sets.py", tmp_path / "run_mean_2_true", "--motion", motion, "--poses", 2)
+    [rows] = tables(stdout)
+    assert rows[0]["poses"] == "novel (2)" and rows[-1]["poses"] == "test_freebvh.bvh", rows
+    for row in rows:
+        for name in ("model", "mean, root", "mean, skinned", "nearest, root", "nearest, skinned"):
+            psnr, mm = (number(v) for v in row[name].split(" / "))
+            assert 10 < psnr < 60 and 0 < mm < 100, row
+
+
 def test_cluster_bench(tiny_capture, tmp_path):
     """Three frames of the tiny capture at 32² on LocalClusters of 1 and 2 workers."""
     pytest.importorskip("distributed")
