@@ -1,16 +1,20 @@
 import math
+from pathlib import Path
 
 import pytest
 import torch
 
+from avh.body.motion import MotionOptions
 from avh.model.data import MapsDataset, smooth_splits
 from avh.model.evaluate import (
+    EvaluateConfig,
     compare,
     evaluate,
     farthest_text,
     markdown_table,
     mean_maps,
     nearest_frame,
+    novel_motion_record,
 )
 from avh.model.network import ModelConfig
 from avh.model.train import load_model, train
@@ -74,3 +78,18 @@ def test_farthest_text_names_the_joints_with_their_counts():
     text = farthest_text({"poses": 3, "joints": {"b": 2, "c": 1}})
     assert text == "; the joint farthest from the training poses' bends of it: b (2), c (1)"
     assert farthest_text({"poses": 3}) == ""
+
+
+def test_the_novel_motions_record_holds_absolute_paths(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    options = MotionOptions(world_up="z", joint_map=Path("map.json"))
+    record = novel_motion_record(
+        EvaluateConfig(Path("run"), novel_motion=Path("clip.bvh"), motion_options=options)
+    )
+    assert record["motion"] == str(tmp_path / "clip.bvh")  # the report reads them again, from anywhere
+    assert record["motion_options"] == {
+        "world_up": "z",
+        "world_front": None,
+        "person_id": None,
+        "joint_map": tmp_path / "map.json",
+    }

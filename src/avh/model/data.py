@@ -223,7 +223,7 @@ OBSERVED = 0.5
 
 def average_maps(data: Frames, frames: Callable[[torch.Tensor], torch.Tensor] | None = None) -> AverageMaps:
     """The per-texel mean maps of ``data``'s frames and the texels they saw (:class:`AverageMaps`);
-    ``frames``: a pose (1, J, 3) → its texels' frames (1, R, R, 3, 3), which the displacement is averaged
+    ``frames``: a pose (1, J, 3) → its texels' frames (1, 3, 3, R, R), which the displacement is averaged
     in (:mod:`avh.model.frames`; default the root frame, the maps' own)."""
     if len(data) == 0:
         raise AvhError("cannot average the maps of an empty dataset")

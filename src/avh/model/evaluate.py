@@ -56,12 +56,12 @@ METRICS = ("loss", "texture_loss", "displacement_loss", "psnr_db", "displacement
 CONFIDENT = 0.5
 
 
-Frames = Callable[[torch.Tensor], torch.Tensor]
-"""A pose (B, J, 3) → its texels' frames (B, R, R, 3, 3) that a baseline carries its displacement in, as
+TexelFrames = Callable[[torch.Tensor], torch.Tensor]
+"""A pose (B, J, 3) → its texels' frames (B, 3, 3, R, R) that a baseline carries its displacement in, as
 the model does (:meth:`AVHNet.frames`)."""
 
 
-def nearest_frame(train: MapsDataset, frames: Frames | None = None) -> Predictor:
+def nearest_frame(train: MapsDataset, frames: TexelFrames | None = None) -> Predictor:
     """Predict the maps of the training frame whose encoded pose is nearest; with ``frames``, its
     displacement carried in them from that frame's pose to the new one."""
     codes = encode_pose(train.pose)
@@ -76,7 +76,7 @@ def nearest_frame(train: MapsDataset, frames: Frames | None = None) -> Predictor
     return predict
 
 
-def mean_maps(train: MapsDataset, frames: Frames | None = None) -> Predictor:
+def mean_maps(train: MapsDataset, frames: TexelFrames | None = None) -> Predictor:
     """Predict the same maps for every pose: the per-texel mean of the training maps; with ``frames``,
     the displacement's taken in them (the same in every pose there, as a skinned static avatar's)."""
     texture, displacement, _ = average_maps(train, frames)
@@ -245,10 +245,7 @@ def run(config: EvaluateConfig) -> EvaluateResult:
             motion,
         )
         if motion is not None and result.novel:
-            result.novel |= {
-                "motion": str(config.novel_motion),
-                "motion_options": asdict(config.motion_options),
-            }
+            result.novel |= novel_motion_record(config)
     if capture is not None and min(config.image_poses, config.image_cameras) > 0:
         judge = ImageJudge(
             load_body(capture.body_model),
@@ -279,6 +276,15 @@ def novel_motion(config: EvaluateConfig, capture: Capture | None) -> Motion | No
             "capture has"
         )
     return read_motion(config.novel_motion, config.motion_options, load_body(capture.body_model))
+
+
+def novel_motion_record(config: EvaluateConfig) -> dict[str, Any]:
+    """The novel poses' motion file and how it was read, its paths absolute (the report reads it again)."""
+    assert config.novel_motion is not None
+    options = config.motion_options
+    if options.joint_map is not None:
+        options = dataclasses.replace(options, joint_map=Path(options.joint_map).resolve())
+    return {"motion": str(Path(config.novel_motion).resolve()), "motion_options": asdict(options)}
 
 
 def image_quality(

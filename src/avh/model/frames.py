@@ -48,9 +48,10 @@ def rotation_matrices(rotvec: torch.Tensor) -> torch.Tensor:
 
 
 def global_rotations(pose: torch.Tensor, parents: list[int]) -> torch.Tensor:
-    """(B, J − 1, 3, 3) each pose joint's rotation in the root frame for ``pose`` (B, J − 1, 3), each
-    joint's rotation relative to its parent in world-aligned axes (both body models' convention).
-    ``parents``: each joint's parent index, -1 for the root (first), whose rotation is the identity."""
+    """(B, J − 1, 3, 3) each pose joint's rotation in the root frame, for ``pose`` (B, J − 1, 3) whose
+    rotations are each relative to the joint's parent, about world-aligned axes (both body models'
+    convention): G_joint = G_parent · R_joint. ``parents``: each joint's parent index, -1
+    for the root (first), whose rotation is the identity."""
     local = rotation_matrices(pose.reshape(-1, 3)).reshape(-1, len(parents) - 1, 3, 3)
     rotations: list[torch.Tensor] = []
     for joint in range(1, len(parents)):

@@ -245,10 +245,10 @@ class AVHNet(nn.Module):
         self.joint_parents.copy_(parents)
 
     def frames(self, pose: torch.Tensor) -> torch.Tensor:
-        """(B, R, R, 3, 3) a ``displacement_frame="skinned"`` network's texels' frames for ``pose``."""
+        """(B, 3, 3, R, R) a ``displacement_frame="skinned"`` network's texels' frames for ``pose``."""
         if self.displacement_frame != "skinned":
             raise AvhError("only a network with displacement_frame='skinned' has skinned frames")
-        return texel_frames(pose, self.skinning, [int(p) for p in self.joint_parents.tolist()])
+        return texel_frames(pose, self.skinning, self.joint_parents.tolist())
 
     def cuboid(self, pose: torch.Tensor) -> torch.Tensor:
         """The feature cuboid (B, latent, fc, fc) that both decoders start from."""
