@@ -58,7 +58,8 @@ def dataset_frames(out, split):
 
 def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setitem(PRESETS, "tiny", TINY_PRESET)
-    summary = asdict(run(DemoConfig(tmp_path, preset="tiny", workers=1)))
+    # 40 frames hold only the first moves of the range of motion: the tiny take is the actions alone
+    summary = asdict(run(DemoConfig(tmp_path, preset="tiny", workers=1, range_of_motion=False)))
     assert summary["frames"] == 40 and summary["train"]["epochs"] == 2
     assert set(summary["evaluation"]) == {"model", "nearest_frame", "mean_maps"}
     truth = json.loads((tmp_path / "run" / "metrics.json").read_text())["truth"]
@@ -125,7 +126,9 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert f"<b>{max(m['psnr_db'] for m in novel.values()):.2f}</b>" in page
     assert page.count("<h3>pose ") == 3 and not re.search(r'src="(?!data:)', page)  # self-contained
     stamp = (tmp_path / "run" / "best.pt").stat().st_mtime_ns
-    again = asdict(run(DemoConfig(tmp_path, preset="tiny", workers=1)))  # all done: nothing is redone
+    again = asdict(
+        run(DemoConfig(tmp_path, preset="tiny", workers=1, range_of_motion=False))
+    )  # nothing redone
     assert (tmp_path / "run" / "best.pt").stat().st_mtime_ns == stamp
     assert again["evaluation"] == summary["evaluation"]
 
@@ -142,8 +145,10 @@ def test_demo_command_prints_the_novel_pose_scores(tmp_path, monkeypatch):
         evaluation_novel={"model": metrics, "mean_maps": metrics},
         report="out/report.html",
     )
-    monkeypatch.setattr(avh.demo, "run", lambda config: summary)
+    given = []
+    monkeypatch.setattr(avh.demo, "run", lambda config: given.append(config) or summary)
     result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path)], catch_exceptions=False)
     assert result.exit_code == 0
+    assert given[0].range_of_motion  # the take opens with a range of motion unless --no-range-of-motion
     assert "2.0 min; novel poses against the truth: model 28.92 dB / 2.75 mm, mean_maps" in result.output
     assert "report out/report.html" in result.output

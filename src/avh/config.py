@@ -6,9 +6,11 @@ fc 32, latent 1024, 500 epochs); ``cpu`` trades resolution, network size and epo
 pipeline runs in minutes on two CPU cores; its network predicts offsets from the training frames' mean
 maps (``base="mean"``), which at this size is worth ~9 dB on held-out frames, and codes the pose locally
 (``pose="local"``), which cuts its displacement error on new poses beyond the training poses' reach from
-2.70 to 2.48 mm at the same texture PSNR. Its 60 training frames are chosen from a capture of 36 seconds:
+2.70 to 2.48 mm at the same texture PSNR. Its training frames are chosen from a capture of 36 seconds:
 poses to learn from are what the network lacks on new poses (a 12-second capture gave it a fifth of the
-lead over the mean maps on them), while the paper's 100 frames add little at this size for 40% more time.
+lead over the mean maps on them). It chooses the paper's 100 of them: a take that opens with a range of
+motion (``avh demo``'s) gives two thirds of 60 to the routine's ends, and 100 lift the new poses by
+0.3 dB and 0.05 mm (benchmarks/RESULTS.md).
 It also trains on every frame mirrored left–right (``mirror=True``, :mod:`avh.model.mirror`): the
 capture's actions bend some joints on one side only, and the mirrored frames cut the displacement error
 on new poses beyond the training poses' reach from 2.45 to 1.56 mm. Its displacement moves with the bones
@@ -42,7 +44,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "displacement_frame": "skinned",
         },
         "train": {"epochs": 150, "batch_size": 8, "lr": 0.00131, "gamma": 0.99, "mirror": True},
-        "select": {"train": 60, "val": 10, "gap": 3},
+        "select": {"train": 100, "val": 10, "gap": 3},
         "capture": {"frames": 900, "atlas_res": 1024, "triangles": 40_000},
     },
 }

@@ -58,8 +58,9 @@ class DemoConfig:
     """Frames fitted and baked in parallel (processes)."""
     seed: int = 0
     """Seed of the capture, selection and training."""
-    range_of_motion: bool = False
-    """Open the capture with a range-of-motion sequence (``avh capture synth --range-of-motion``)."""
+    range_of_motion: bool = True
+    """Open the capture with a range-of-motion sequence (``avh capture synth --range-of-motion``), as the
+    README's capture protocol advises; the novel poses of the evaluation never include it."""
     align: str = "pose"
     """'pose': the bake aligns each chosen frame's pose to the frames' mean texture (photometric) and bakes
     it again; 'none': the paper's bake (the ablation)."""
