@@ -940,7 +940,7 @@ DEMO = _options(
     "demo --out {out}/demo", [("--preset", "fast"), ("--frames", "0"), ("--workers", "0"), ("--seed", "-1")]
 ) + [
     ("demo-out-file", "demo --out {file} --frames 200", ("{file}", "is a file"), None),
-    ("demo-too-few-frames", "demo --out {out}/demo --frames 5", ("--frames 5", "at least 70"), None),
+    ("demo-too-few-frames", "demo --out {out}/demo --frames 5", ("--frames 5", "at least 110"), None),
 ]
 
 BODY = [
