@@ -149,3 +149,23 @@ def test_a_skinned_network_carries_its_base_into_the_pose():
     root = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16)
     with pytest.raises(AvhError, match="displacement_frame='skinned'"):
         root.set_skinning(weights, torch.tensor(PARENTS))
+
+
+def test_a_skinned_networks_parents_follow_set_skinning_and_a_loaded_state():
+    """The parents are read from the buffer once, not per step; a new skinning or state is read again."""
+    weights, pose = chain_weights(rows=4, outside=0), torch.randn(2, 3, 3)
+    models = []
+    for parents in (PARENTS, [-1, 0, 0, 0]):
+        model = AVHNet(n_joints=3, fc=4, latent=16, resolution=16, hidden=16, displacement_frame="skinned")
+        model.set_skinning(weights, torch.tensor(parents))
+        models.append(model.eval())
+    chain, star = (m.frames(pose) for m in models)
+    assert (
+        chain - star
+    ).abs().max() > 0.01  # joint 2's frame hangs from joint 1 in one, the root in the other
+    models[0].set_skinning(weights, torch.tensor([-1, 0, 0, 0]))
+    assert torch.equal(models[0].frames(pose), star)
+    models[0].set_skinning(weights, torch.tensor(PARENTS))
+    assert torch.equal(models[0].frames(pose), chain)
+    models[0].load_state_dict(models[1].state_dict())
+    assert torch.equal(models[0].frames(pose), star)

@@ -194,6 +194,8 @@ class AVHNet(nn.Module):
         if displacement_frame == "skinned":  # buffers set once from the body model (set_skinning)
             self.register_buffer("skinning", torch.zeros(n_joints + 1, resolution, resolution))
             self.register_buffer("joint_parents", torch.arange(-1, n_joints))
+        self._parents: list[int] | None = None  # joint_parents as a list, read once: no device sync per step
+        self.register_load_state_dict_post_hook(lambda module, _keys: setattr(module, "_parents", None))
 
     @classmethod
     def from_config(cls, config: ModelConfig) -> AVHNet:
@@ -243,12 +245,15 @@ class AVHNet(nn.Module):
             )
         self.skinning.copy_(weights)
         self.joint_parents.copy_(parents)
+        self._parents = None
 
     def frames(self, pose: torch.Tensor) -> torch.Tensor:
         """(B, 3, 3, R, R) a ``displacement_frame="skinned"`` network's texels' frames for ``pose``."""
         if self.displacement_frame != "skinned":
             raise AvhError("only a network with displacement_frame='skinned' has skinned frames")
-        return texel_frames(pose, self.skinning, self.joint_parents.tolist())
+        if self._parents is None:
+            self._parents = self.joint_parents.tolist()
+        return texel_frames(pose, self.skinning, self._parents)
 
     def cuboid(self, pose: torch.Tensor) -> torch.Tensor:
         """The feature cuboid (B, latent, fc, fc) that both decoders start from."""
