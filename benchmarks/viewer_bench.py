@@ -4,7 +4,7 @@ against Python onnxruntime (2 threads) on the same machine, and the viewer's fra
     PYTHONPATH=src python benchmarks/viewer_bench.py [--configs cpu,paper] [--runs 10] [--seconds 5]
         [--query "&threads=1&proxy=0"]
 
-Per config (``cpu``: the demo's network, 128², fc 16, latent 128; ``paper``: 1024², fc 32, latent 1024)
+Per config (``cpu``: the demo's network, 256², fc 16, latent 128; ``paper``: 1024², fc 32, latent 1024)
 a package of random weights (speed does not depend on them) with a 50-frame clip is written to a
 temporary folder and served by ``avh view``'s server; ``viewer/test/bench.mjs`` drives the page. The frame
 rate is Chromium's requestAnimationFrame rate, WebGL on SwiftShader (no GPU), 640×720, with the avatar
@@ -33,6 +33,7 @@ from avh.body.anny import AnnyBody
 from avh.body.fit import FrameFit
 from avh.capture.layout import write_fit
 from avh.config import stage_config
+from avh.model.frames import skinning_image
 from avh.model.network import AVHNet, ModelConfig
 from avh.viewer import VIEWER_DIR, make_server, serving
 
@@ -40,18 +41,14 @@ SHAPE = np.array([0.3, 0.5, 0.5, 0.6, 0.5, 0.5])
 
 
 def package(root: Path, preset: str, body: AnnyBody) -> Path:
-    """A package of a random network of ``preset``'s size, with a 50-frame clip of smooth random poses."""
+    """A package of a random network of ``preset``'s configuration, with a 50-frame clip of smooth random
+    poses."""
     config = stage_config(ModelConfig, "model", preset)
     torch.manual_seed(0)
-    model = AVHNet(
-        config.n_joints,
-        config.fc,
-        config.latent,
-        config.resolution,
-        config.hidden,
-        config.upsample,
-        config.base,
-    ).eval()
+    model = AVHNet.from_config(config).eval()
+    if config.displacement_frame == "skinned":  # the frames' ops in the graph, as the demo's network has
+        weights = torch.from_numpy(skinning_image(body, config.resolution))
+        model.set_skinning(weights, torch.as_tensor(body.joint_parents, dtype=torch.int64))
     phases = np.random.default_rng(0).uniform(0, 2 * np.pi, (23, 3))
     for f in range(50):
         pose = 0.3 * np.sin(2 * np.pi * f / 50 + phases)

@@ -350,7 +350,7 @@ def test_viewer_bench():
     stdout = bench("viewer_bench.py", "--configs", "cpu", "--runs", 2, "--seconds", 0.5)
     assert re.search(r"^cpu: package written in [\d.]+ s \(avatar\.onnx [\d.]+ MB\)$", stdout, re.M), stdout
     match = re.search(
-        r"128² maps: inference median ([\d.]+) ms .* vs ([\d.]+) ms .* in Python onnxruntime .* 2 runs each; "
+        r"256² maps: inference median ([\d.]+) ms .* vs ([\d.]+) ms .* in Python onnxruntime .* 2 runs each; "
         r"frame rate ([\d.]+) fps still, ([\d.]+) fps playing",
         stdout,
     )
