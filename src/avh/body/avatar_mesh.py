@@ -55,7 +55,7 @@ class AvatarLayout:
 
 def default_levels(n_vertices: int, valid_texels: int) -> int:
     """The most subdivision levels (each makes ~4× the vertices) that keep the vertices no more than the
-    map's valid texels: anny's skin (13,348 vertices) gets 2 at 1024² (as the paper), 0 at 128²."""
+    map's valid texels: anny's skin (13,348 vertices) gets 2 at 1024² (as the paper), 0 at 256²."""
     return max(0, math.floor(math.log(max(valid_texels, 1) / n_vertices, 4)))
 
 
