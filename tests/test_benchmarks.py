@@ -313,20 +313,39 @@ def test_train_synthetic(tiny_capture, tmp_path):
     assert (tmp_path / "run_mean_2_true" / "metrics.json").is_file()
 
 
-def test_novel_sets(tiny_capture, tmp_path):
-    """A run of train_synthetic.py, judged on its novel poses and a real motion's, five predictors each."""
-    args = ["--capture", tiny_capture[0], "--out", tmp_path, "--fits", "true", "--train", 2, "--val", 1]
+@pytest.fixture(scope="module")
+def tiny_run(tiny_capture, tmp_path_factory) -> Path:
+    """A run of train_synthetic.py at 32², one epoch, for the benchmarks that judge a run."""
+    out = tmp_path_factory.mktemp("tiny_run")
+    args = ["--capture", tiny_capture[0], "--out", out, "--fits", "true", "--train", 2, "--val", 1]
     args += ["--gap", 0, "--epochs", 1, "--bases", "mean", "--workers", 1, "--bake-res", 32]
     args += ["--model-res", 32, "--truth-frames", 0, "--novel-poses", 0, "--image-poses", 0]
     bench("train_synthetic.py", *args)
+    return out / "run_mean_2_true"
+
+
+def test_novel_sets(tiny_run):
+    """The run judged on its novel poses and a real motion's, five predictors each."""
     motion = ROOT / "tests" / "data" / "bvhtoolbox" / "test_freebvh.bvh"
-    stdout = bench("novel_sets.py", tmp_path / "run_mean_2_true", "--motion", motion, "--poses", 2)
+    stdout = bench("novel_sets.py", tiny_run, "--motion", motion, "--poses", 2)
     [rows] = tables(stdout)
     assert rows[0]["poses"] == "novel (2)" and rows[-1]["poses"] == "test_freebvh.bvh", rows
     for row in rows:
         for name in ("model", "mean, root", "mean, skinned", "nearest, root", "nearest, skinned"):
             psnr, mm = (number(v) for v in row[name].split(" / "))
             assert 10 < psnr < 60 and 0 < mm < 100, row
+
+
+def test_image_ceiling(tiny_run):
+    """The run's predictors and the true maps at two resolutions, rendered on its novel poses."""
+    args = ["--resolutions", "16,32", "--poses", 2, "--cameras", 2, "--height", 32]
+    stdout = bench("image_ceiling.py", tiny_run, *args)
+    [rows] = tables(stdout)
+    names = [r["predictor"] for r in rows]
+    assert names == ["model, 32²", "nearest_frame, 32²", "mean_maps, 32²", "true maps, 32²", "true maps, 16²"]
+    for row in rows:
+        psnr, inside, ssim, iou = (number(v) for v in row["novel (2)"].split(" / "))
+        assert 5 < psnr < 80 and 5 < inside < 80 and 0 < ssim <= 1 and 0.5 < iou <= 1, row
 
 
 def test_cluster_bench(tiny_capture, tmp_path):
