@@ -3,11 +3,10 @@
 The true maps of the novel poses (``avh.model.truth``: the performer's own texture and displacement,
 sampled at each resolution given) are rendered as every predictor is (``avh.model.images``, the same
 cameras and truth), so their scores are the most a predictor at that resolution could reach in images.
-Above the capture's ``--gt-res`` the true maps are its truth resampled, not finer: make the capture with a
-finer one first.
 The run's predictors (model, nearest frame, mean maps) are judged at the run's resolution, the poses split
 by its training poses' reach as ``avh evaluate`` splits them. PSNR over the union of the silhouettes (dB) /
-PSNR inside their intersection (dB) / SSIM / silhouette IoU.
+PSNR inside their intersection (dB) / SSIM / silhouette IoU. Above the capture's ``--gt-res`` the true
+maps are its truth resampled, not finer: make the capture with a finer one first.
 
     PYTHONPATH=src python benchmarks/image_ceiling.py RUN [--resolutions 128,256] [--poses 16]
         [--cameras 8] [--height 256]
@@ -57,11 +56,11 @@ def main() -> None:
     train = downsample(open_dataset(dataset).train, model.resolution)
     chosen = args.resolutions.split(",") if args.resolutions else [model.resolution, index.resolution]
     resolutions = sorted({int(r) for r in chosen})
+    truths = {r: novel_dataset(capture, args.poses, r, shape)[0] for r in resolutions}
     named: dict[int, dict[str, Predictor]] = {model.resolution: predictors(model, train)}
-    for r in resolutions:
-        truth, _ = novel_dataset(capture, args.poses, r, shape)
+    for r, truth in truths.items():
         named.setdefault(r, {})[f"true maps, {r}²"] = true_maps(truth)
-    poses = truth.pose
+    poses = truths[resolutions[0]].pose
     judges = {r: ImageJudge(body, shape, r, p, args.cameras, args.height) for r, p in named.items()}
     for pose in poses.numpy():
         surface = oracle.surface(pose)
