@@ -17,7 +17,7 @@ on new poses beyond the training poses' reach from 2.45 to 1.56 mm. Its displace
 (``displacement_frame="skinned"``, :mod:`avh.model.frames`), which cuts the error on real motions' poses
 from 6.6 to 2.7 mm. It predicts maps at the bake's 256²: at 128² the clothes' pattern was lost in every
 rendered image (the true maps themselves, rendered at 128², scored below the network), and 256² lifts the
-rendered avatar on new poses from 18.00 to 18.91 dB PSNR and from 0.715 to 0.788 SSIM, for 2.7× the
+rendered avatar on new poses from 18.00 to 18.91 dB PSNR and from 0.715 to 0.788 SSIM, for 2.5× the
 training time (benchmarks/RESULTS.md).
 """
 
