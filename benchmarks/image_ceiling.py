@@ -4,7 +4,9 @@ The true maps of the novel poses (``avh.model.truth``: the performer's own textu
 sampled at each resolution given) are rendered as every predictor is (``avh.model.images``, the same
 cameras and truth), so their scores are the most a predictor at that resolution could reach in images.
 The run's predictors (model, nearest frame, mean maps) are judged at the run's resolution, the poses split
-by its training poses' reach as ``avh evaluate`` splits them. PSNR over the union of the silhouettes (dB) /
+by its training poses' reach as ``avh evaluate`` splits them. Which of its maps limits a predictor's
+images shows in two mixes per predictor (model, mean maps), rendered alike: its texture on the true
+displacement, and the true texture on its displacement. PSNR over the union of the silhouettes (dB) /
 PSNR inside their intersection (dB) / SSIM / silhouette IoU. Above the capture's ``--gt-res`` the true
 maps are its truth resampled, not finer: make the capture with a finer one first.
 
@@ -41,6 +43,15 @@ def true_maps(truth: MapsDataset) -> Predictor:
     return predict
 
 
+def mixed(texture_from: Predictor, displacement_from: Predictor) -> Predictor:
+    """One predictor's texture with another's displacement."""
+
+    def predict(pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return texture_from(pose)[0], displacement_from(pose)[1]
+
+    return predict
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path)
@@ -60,6 +71,11 @@ def main() -> None:
     named: dict[int, dict[str, Predictor]] = {model.resolution: predictors(model, train)}
     for r, truth in truths.items():
         named.setdefault(r, {})[f"true maps, {r}²"] = true_maps(truth)
+    if model.resolution in truths:  # which map limits the images: each one swapped for the truth's
+        own, true = named[model.resolution], true_maps(truths[model.resolution])
+        for name in ("model", "mean_maps"):
+            own[f"{name} texture, true displacement"] = mixed(own[name], true)
+            own[f"true texture, {name} displacement"] = mixed(true, own[name])
     poses = truths[resolutions[0]].pose
     judges = {r: ImageJudge(body, shape, r, p, args.cameras, args.height) for r, p in named.items()}
     for pose in poses.numpy():

@@ -342,7 +342,21 @@ def test_image_ceiling(tiny_run):
     stdout = bench("image_ceiling.py", tiny_run, *args)
     [rows] = tables(stdout)
     names = [r["predictor"] for r in rows]
-    assert names == ["model, 32²", "nearest_frame, 32²", "mean_maps, 32²", "true maps, 32²", "true maps, 16²"]
+    assert names == [
+        "model, 32²",
+        "nearest_frame, 32²",
+        "mean_maps, 32²",
+        "true maps, 32²",
+        "model texture, true displacement, 32²",
+        "true texture, model displacement, 32²",
+        "mean_maps texture, true displacement, 32²",
+        "true texture, mean_maps displacement, 32²",
+        "true maps, 16²",
+    ]
+    cells = {r["predictor"]: [number(v) for v in r["novel (2)"].split(" / ")] for r in rows}
+    true_iou = cells["true maps, 32²"][3]  # the silhouettes are the displacement's
+    assert cells["model texture, true displacement, 32²"][3] == true_iou
+    assert cells["true texture, model displacement, 32²"][3] == cells["model, 32²"][3]
     for row in rows:
         psnr, inside, ssim, iou = (number(v) for v in row["novel (2)"].split(" / "))
         assert 5 < psnr < 80 and 5 < inside < 80 and 0 < ssim <= 1 and 0.5 < iou <= 1, row
