@@ -362,6 +362,25 @@ def test_image_ceiling(tiny_run):
         assert 5 < psnr < 80 and 5 < inside < 80 and 0 < ssim <= 1 and 0.5 < iou <= 1, row
 
 
+def test_displacement_split(tiny_run):
+    """The run's displacement error on its novel poses, whole and split along the posed body's normal."""
+    stdout = bench("displacement_split.py", tiny_run, "--poses", 2, "--train-frames", 2)
+    split, regions, training = tables(stdout)
+    predictors = ["model", "nearest_frame", "mean_maps"]
+    assert [r["predictor"] for r in split if r["poses"] == "novel (2)"] == predictors
+    for row in split:
+        whole, along, across = (number(row[k]) for k in ("whole (mm)", "along the normal", "tangential"))
+        assert 0 < max(along, across) <= whole <= along + across < 100, row  # the triangle's sides
+    assert [r["predictor"] for r in regions] == predictors
+    assert all(0 <= number(v) < 100 for r in regions for k, v in r.items() if k != "predictor")
+    rows = {r["maps"]: r for r in training}
+    assert list(rows) == ["the bake's own maps", *predictors]
+    own = rows.pop("the bake's own maps")
+    assert rows["nearest_frame"] == {**own, "maps": "nearest_frame"}  # a training frame's nearest is itself
+    for row in rows.values():
+        assert 0 < number(row["whole (mm)"]) < 100, row
+
+
 def test_cluster_bench(tiny_capture, tmp_path):
     """Three frames of the tiny capture at 32² on LocalClusters of 1 and 2 workers."""
     pytest.importorskip("distributed")
