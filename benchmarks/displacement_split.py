@@ -9,11 +9,11 @@ training poses' reach), the mean error against the true displacement (mm) over t
 poses: whole (``avh evaluate``'s figure) / along the normal / tangential, and along the normal per body
 region. The normal is the posed body's interpolated vertex normal at each texel.
 
-What the data allows: on some of the training frames, the same split for the bake's own maps (what the
-network learns from) against the truth of the frame, beside each predictor in the frame's fitted pose.
-A network whose error there is the bake's has learnt what its data can teach.
+What the data allows: on the training frames (all, or as many evenly spread), the same split for the
+bake's own maps (what the network learns from) against the truth of the frame, beside each predictor in
+the frame's fitted pose. A network whose error there is the bake's has learnt what its data can teach.
 
-    PYTHONPATH=src python benchmarks/displacement_split.py RUN [--poses 48] [--train-frames 10]
+    PYTHONPATH=src python benchmarks/displacement_split.py RUN [--poses 48] [--train-frames N]
 """
 
 import argparse
@@ -65,7 +65,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path)
     parser.add_argument("--poses", type=int, default=48)
-    parser.add_argument("--train-frames", type=int, default=10)
+    parser.add_argument("--train-frames", type=int, default=0, help="default: all")
     args = parser.parse_args()
     model, dataset = load_model(args.run / "best.pt"), run_dataset(args.run)
     index = read_index(dataset)
@@ -103,7 +103,8 @@ def main() -> None:
     print("\n| predictor | " + " | ".join(NAMES) + " |\n|---|" + "---|" * len(NAMES))
     for name, row in per_region.items():
         print(f"| {name} | " + " | ".join(row) + " |")
-    chosen = np.linspace(0, len(train) - 1, min(args.train_frames, len(train))).round().astype(int)
+    count = min(args.train_frames or len(train), len(train))
+    chosen = np.linspace(0, len(train) - 1, count).round().astype(int)
     frames = [index.train.frames[i] for i in chosen]
     truths = truth_dataset(capture, frames, resolution, shape)
     totals: dict[str, np.ndarray] = {}
