@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from avh.bake.metrics import SurfaceFrames, surface_frames
 from avh.body import load_body
 from avh.body.base import BodyModel
 from avh.body.regions import NAMES, vertex_regions
 from avh.capture.layout import read_capture
 from avh.dataset.index import read_index
-from avh.geometry.mesh import normalize, vertex_normals
 from avh.geometry.uv import TexelMap, texel_map
 from avh.model.data import downsample, open_dataset
 from avh.model.evaluate import CONFIDENT, predictors
@@ -49,11 +49,15 @@ def split_sums(displacement: np.ndarray, truth: dict[str, torch.Tensor], normal:
     return np.stack([np.linalg.norm(error, axis=0), np.abs(along), across, np.ones_like(along)]) * seen
 
 
-def texel_normals(body: BodyModel, texels: TexelMap, shape: np.ndarray, pose: torch.Tensor) -> np.ndarray:
-    """(3, R, R) the body's interpolated vertex normals at the texels, in ``pose`` (J, 3)."""
+def posed_frames(body: BodyModel, texels: TexelMap, shape: np.ndarray, pose: torch.Tensor) -> SurfaceFrames:
+    """The texels' surface frames and regions on the body in ``pose`` (J, 3)."""
     vertices = body.forward(pose[None], torch.as_tensor(shape)).vertices[0].detach().numpy()
-    normal = normalize(texels.sample(vertex_normals(vertices.astype(np.float64), np.asarray(body.faces))))
-    return texels.image(normal).transpose(2, 0, 1)
+    return surface_frames(vertices, body.faces, body.uv, body.uv_faces, texels, vertex_regions(body), NAMES)
+
+
+def texel_normals(body: BodyModel, texels: TexelMap, shape: np.ndarray, pose: torch.Tensor) -> np.ndarray:
+    """(3, R, R) the body's interpolated vertex normals at the texels, in ``pose``."""
+    return posed_frames(body, texels, shape, pose).axes[:, :, 2].transpose(2, 0, 1)
 
 
 def cells(sums: np.ndarray) -> str:
@@ -76,9 +80,7 @@ def main() -> None:
     truth = novel_dataset(capture, args.poses, model.resolution, shape)[0]
     resolution = model.resolution
     texels = texel_map(body.uv, body.uv_faces, body.faces, body.n_vertices, resolution, body.valid_faces)
-    faces = np.asarray(body.faces, np.int64)
-    corner = texels.bary.reshape(-1, 3)[texels.texels].argmax(axis=1)
-    region = texels.image(vertex_regions(body)[faces[texels.texel_faces, corner]], fill=-1)
+    region = posed_frames(body, texels, shape, truth.pose[0]).region  # a texel's region is the pose's any
     near = (pose_distances(train.pose, truth.pose) <= pose_reach(train.pose)).numpy()
     sets = {"novel": np.ones_like(near), "within the reach": near, "beyond it": ~near}
     print(f"run {args.run}: {len(near)} novel poses, {int(near.sum())} within the training poses' reach")
