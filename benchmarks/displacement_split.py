@@ -86,14 +86,13 @@ def main() -> None:
     print(f"run {args.run}: {len(near)} novel poses, {int(near.sum())} within the training poses' reach")
     print("\n| predictor | poses | whole (mm) | along the normal | tangential |\n|---|---|---|---|---|")
     per_region: dict[str, list[str]] = {}
+    normals = [texel_normals(body, texels, shape, pose).astype(np.float32) for pose in truth.pose]
     for name, predict in named.items():
         per_pose, regions = np.zeros((len(near), 4)), np.zeros((len(NAMES), 2))
         for i, pose in enumerate(truth.pose):
             with torch.no_grad():
                 displacement = predict(pose[None])[1][0].float().numpy()
-            texel = split_sums(
-                displacement, truth.batch(torch.tensor([i])), texel_normals(body, texels, shape, pose)
-            )
+            texel = split_sums(displacement, truth.batch(torch.tensor([i])), normals[i])
             per_pose[i] = texel.reshape(4, -1).sum(1)
             for k in range(len(NAMES)):
                 regions[k] += texel[1][region == k].sum(), texel[3][region == k].sum()
