@@ -9,6 +9,7 @@ from dataclasses import asdict
 
 import numpy as np
 import pytest
+import roma
 import torch
 
 from avh.bake.frame import BakeConfig
@@ -18,7 +19,17 @@ from avh.body.fit import FrameFit, posed_world
 from avh.capture.layout import read_capture, read_fit
 from avh.errors import AvhError
 from avh.fit import stage
-from avh.fit.refine import FitConfig, FitError, ScanTarget, _differences, _kernel, linearize, refine
+from avh.fit.refine import (
+    FitConfig,
+    FitError,
+    ScanTarget,
+    _differences,
+    _kernel,
+    linearize,
+    offset_jacobian,
+    refine,
+    with_offset,
+)
 from avh.fit.stage import FitStageConfig, RefinedFits
 from avh.geometry.mesh import Mesh, vertex_normals
 
@@ -106,7 +117,7 @@ def test_a_rerun_skips_finished_frames(fitted, monkeypatch):
     capture, out, summary = fitted
     (out / "stats" / "000003.json").unlink()
 
-    def only_frame_3(body, fits, targets, shape, config, refine_shape=False):
+    def only_frame_3(body, fits, targets, shape, config, refine_shape=False, refine_offset=False):
         assert not refine_shape and len(fits) == 1  # the shape is read back, not estimated again
         calls.append(fits[0])
         return refine(body, fits, targets, shape, config)
@@ -114,7 +125,10 @@ def test_a_rerun_skips_finished_frames(fitted, monkeypatch):
     calls: list[FrameFit] = []
     monkeypatch.setattr(stage, "refine", only_frame_3)
     again = fit_capture(capture, out, FitConfig(shape_frames=4))
-    assert len(calls) == 1 and np.allclose(calls[0].pose, read_capture(capture).fits[3].pose)
+    offset = np.asarray(summary["shape"]["pose_offset"], np.float32)  # read back: the frame starts there
+    start = with_offset(read_capture(capture).fits[3], offset)
+    assert len(calls) == 1 and np.allclose(calls[0].pose, start.pose, atol=1e-6)
+    assert not np.allclose(start.pose, read_capture(capture).fits[3].pose, atol=1e-4)
     assert again["per_frame"]["0"] == summary["per_frame"]["0"]
 
 
@@ -122,9 +136,9 @@ def test_a_failed_or_worse_refinement_keeps_the_provided_fit(tiny_capture, tmp_p
     capture, _ = tiny_capture
     provided = read_capture(capture).fits
 
-    def fails(body, fits, targets, shape, config, refine_shape=False):
+    def fails(body, fits, targets, shape, config, refine_shape=False, refine_offset=False):
         if refine_shape:
-            return refine(body, fits, targets, shape, FitConfig(rounds=0))
+            return refine(body, fits, targets, shape, FitConfig(rounds=0), refine_offset=refine_offset)
         raise FitError("no luck")
 
     monkeypatch.setattr(stage, "refine", fails)
@@ -132,7 +146,7 @@ def test_a_failed_or_worse_refinement_keeps_the_provided_fit(tiny_capture, tmp_p
     assert summary["kept_provided"] == {1: "no luck"} and not summary["per_frame"]["1"]["ok"]
     assert np.allclose(read_fit(tmp_path / "000001.json").pose, provided[1].pose, atol=1e-6)
 
-    def worse(body, fits, targets, shape, config, refine_shape=False):
+    def worse(body, fits, targets, shape, config, refine_shape=False, refine_offset=False):
         result = refine(body, fits, targets, shape, FitConfig(rounds=0))
         result.residual_after = [r + 1 for r in result.residual_before]
         result.fits = [FrameFit(f.pose + 0.1, f.global_rotation, f.translation) for f in fits]
@@ -244,11 +258,65 @@ def test_the_stage_fits_the_shape_with_the_shape_steps_room(fitted, tmp_path, mo
     seen = []
     real = stage.refine
 
-    def spy(body, fits, targets, shape, config, refine_shape=False):
+    def spy(body, fits, targets, shape, config, refine_shape=False, refine_offset=False):
         seen.append((refine_shape, config.clothes_tolerance))
-        return real(body, fits, targets, shape, config, refine_shape)
+        return real(body, fits, targets, shape, config, refine_shape, refine_offset)
 
     monkeypatch.setattr(stage, "refine", spy)
     config = FitConfig(shape_frames=2, rounds=1, iterations=2, shape_clothes_tolerance=0.04)
     fit_capture(capture, tmp_path / "fit", config, frames=[0])
     assert (True, 0.04) in seen and (False, config.clothes_tolerance) in seen, seen
+
+
+def test_the_offset_jacobian_matches_differences():
+    pose = torch.as_tensor(_pose(7, 40.0), dtype=torch.float64)
+    exact = offset_jacobian(pose)
+    for axis in range(3):
+        step = torch.zeros_like(pose)
+        step[:, axis] = 1e-3
+        moved = roma.rotmat_to_rotvec(roma.rotvec_to_rotmat(step) @ roma.rotvec_to_rotmat(pose))
+        np.testing.assert_allclose((moved - pose) / 1e-3, exact[:, :, axis], atol=2e-3)
+
+
+def _joint_errors(fits, truths, joints) -> float:
+    """Mean angle (degrees) of R_fit R_trueᵀ over ``joints`` and frames."""
+    errors = []
+    for fit, truth in zip(fits, truths, strict=True):
+        a, b = (
+            roma.rotvec_to_rotmat(torch.as_tensor(f.pose[joints], dtype=torch.float64)) for f in (fit, truth)
+        )
+        errors.append(np.degrees(roma.rotmat_to_rotvec(a @ b.transpose(-1, -2)).norm(dim=1).numpy()))
+    return float(np.mean(errors))
+
+
+def test_a_pose_offset_shared_by_the_frames_is_recovered(anny_body):
+    """Provided fits that share a known 4° rotation of the limbs (the truth's otherwise), scans 5 mm
+    outside the true body: the shared offset comes back, where each frame's pose prior alone holds the
+    frames to it."""
+    body = anny_body
+    shape = body.default_shape().numpy()
+    faces = body.faces[body.valid_faces]
+    limbs = [0, 1, 3, 4, 15, 16, 17, 18]  # thighs, calves, upper and lower arms
+    axes = np.random.default_rng(9).normal(size=(len(limbs), 3))
+    offset = np.zeros((23, 3), np.float32)
+    offset[limbs] = np.radians(4.0) * axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    truths, provided, targets = [], [], []
+    for seed in (11, 12, 13, 14):
+        truth = FrameFit(_pose(seed, 15.0), np.zeros(3, np.float32), np.zeros(3, np.float32))
+        vertices = posed_world(body, shape, truth)
+        targets.append(
+            ScanTarget.from_mesh(Mesh(vertices + 0.005 * vertex_normals(vertices, faces), faces), 4000)
+        )
+        truths.append(truth)
+        provided.append(with_offset(truth, offset))
+    config = FitConfig(rounds=3)
+    before = _joint_errors(provided, truths, limbs)
+    alone = _joint_errors(refine(body, provided, targets, shape, config).fits, truths, limbs)
+    result = refine(body, provided, targets, shape, config, refine_offset=True)
+    shared = _joint_errors(result.fits, truths, limbs)
+    assert before == pytest.approx(4.0, abs=0.01)
+    assert shared < 0.5 * before and shared < 0.7 * alone, (before, alone, shared)
+    assert result.offset is not None  # it undoes the provided fits' offset
+    rest = np.zeros(3, np.float32)
+    left = _joint_errors([FrameFit(result.offset, rest, rest)], [FrameFit(-offset, rest, rest)], limbs)
+    assert left < 0.5 * before, left

@@ -1,5 +1,5 @@
-"""Refine body fits to scans: per frame pose, global rotation and translation; optionally one shape shared
-by several frames.
+"""Refine body fits to scans: per frame pose, global rotation and translation; optionally one shape, and
+one pose offset, shared by several frames.
 
 The body is linearised around the current estimate in its root frame (the pose's exact Jacobian where the
 body model gives it, else finite differences; the shape's by finite differences), the global rotation and
@@ -9,11 +9,17 @@ scan samples → closest body points), then minimises, with L-BFGS on the linear
 
     E = mean ρ(r_body→scan) + w_s · mean ρ(r_scan→body) + w_p · Σ_j |θ_j − θ⁰_j|² / (J σ_p²)
         [+ w_β · Σ_k (β_k − β⁰_k)² / (K σ_β²) when the shape is refined]
+        [+ w_o · Σ_j |o_j|² / (J σ_p²) when the pose offset is refined]
 
 where r is a point-to-plane distance signed positive where the body lies outside the scan, ρ a
 Geman–McClure kernel that ignores the first ``clothes_tolerance`` metres of body-inside-scan distance
 (the clothes are outside the body; a symmetric kernel would pull the body onto the cloth), and θ⁰, β⁰
 the provided pose and shape. The next round relinearises at the result.
+
+The *pose offset* o is a rotation per joint that every frame's provided pose shares, in the parent's
+frame (``R_j ← exp(o_j) R_j``): a fitter's systematic error. Held apart from each frame's own change θ − θ⁰
+(which the pose prior holds), it is estimated from all the frames together, so the prior does not pull
+every frame back to the shared error; with the shape it also stops the two trading off against each other.
 """
 
 from __future__ import annotations
@@ -69,6 +75,11 @@ class FitConfig:
     """σ of the prior on each shape value's change from the provided shape."""
     shape_weight: float = 0.0001
     """Weight of the shape prior (weak: phenotypes trade off against each other; the data decide)."""
+    pose_offset: bool = True
+    """Estimate, in the shape step, a pose offset that every provided fit shares (a rotation per joint)
+    and take it out of every frame's provided fit before refining it."""
+    offset_weight: float = 0.0001
+    """Weight of the pose offset's prior (σ ``pose_sigma_deg`` per joint, as the poses')."""
     min_matched: float = 0.1
     """A frame with fewer of its body vertices matched to the scan than this share fails."""
     step: float = 1e-3
@@ -86,6 +97,7 @@ class FitConfig:
             "clothes_tolerance",
             "shape_clothes_tolerance",
             "shape_weight",
+            "offset_weight",
         )
         checks.positive(self, "pose_sigma_deg", "kernel_scale", "max_distance", "shape_sigma", "step")
         checks.within(self, 0, 1, "scan_weight", "min_matched")
@@ -118,13 +130,16 @@ class ScanTarget:
 
 @dataclass
 class Result:
-    """Refined fits (one per frame), the shape, and the data residual of each frame before and after."""
+    """Refined fits (one per frame), the shape, the pose offset, and the data residual of each frame before
+    and after."""
 
     fits: list[FrameFit]
     shape: np.ndarray
     residual_before: list[float]
     residual_after: list[float]
     iterations: int = 0
+    offset: np.ndarray | None = None
+    """(J, 3) axis-angle: the shared pose offset, when it was refined (already in ``fits``)."""
 
 
 class _Correspondences:
@@ -176,6 +191,29 @@ def _rotvec_angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return roma.rotmat_geodesic_distance(torch.eye(3, dtype=rel.dtype).expand_as(rel), rel)
 
 
+def offset_jacobian(pose: torch.Tensor) -> torch.Tensor:
+    """(J, 3, 3): d rotvec(exp(o_j) R(θ_j)) / d o_j at o = 0, for (J, 3) axis-angle ``pose`` θ."""
+
+    def offset(o: torch.Tensor) -> torch.Tensor:
+        return roma.rotmat_to_rotvec(roma.rotvec_to_rotmat(o) @ roma.rotvec_to_rotmat(pose))
+
+    full = torch.func.jacfwd(offset)(torch.zeros_like(pose))  # (J, 3, J, 3), block-diagonal
+    joints = torch.arange(len(pose))
+    return full[joints, :, joints, :]
+
+
+def with_offset(fit: FrameFit, offset: np.ndarray) -> FrameFit:
+    """``fit`` with the (J, 3) pose offset applied: each joint's rotation ``exp(o_j) R_j``."""
+    rotation = roma.rotvec_to_rotmat(torch.as_tensor(offset, dtype=torch.float64))
+    pose = rotation @ roma.rotvec_to_rotmat(torch.as_tensor(fit.pose, dtype=torch.float64))
+    return FrameFit(
+        roma.rotmat_to_rotvec(pose).numpy().astype(np.float32),
+        fit.global_rotation,
+        fit.translation,
+        fit.scale,
+    )
+
+
 def joint_angle_error_deg(pose: np.ndarray, truth: np.ndarray) -> float:
     """Mean geodesic angle (degrees) between two (J, 3) axis-angle poses."""
     a, b = (torch.as_tensor(p, dtype=torch.float64) for p in (pose, truth))
@@ -195,27 +233,39 @@ class _Frame:
         self.d_pose = torch.zeros_like(self.pose0, requires_grad=True)
         self.d_rotation = torch.zeros(3, dtype=torch.float64, requires_grad=True)
         self.d_translation = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+        self.own = torch.zeros_like(self.pose0)
+        """The frame's own pose change so far (what the pose prior holds; the shared offset's is apart)."""
         self.rest: torch.Tensor | None = None
         self.jacobian: torch.Tensor | None = None
+        self.offset_jacobian: torch.Tensor | None = None
+        """(J, 3, 3): the pose's change per shared offset change, at the linearisation point."""
         self.matches: _Correspondences | None = None
 
     def params(self) -> list[torch.Tensor]:
         return [self.d_pose, self.d_rotation, self.d_translation]
 
-    def world(self, d_shape: torch.Tensor | None) -> torch.Tensor:
+    def pose_change(self, d_offset: torch.Tensor | None) -> torch.Tensor:
+        """(J, 3) the pose's change: the frame's own, and the shared offset's."""
+        if d_offset is None:
+            return self.d_pose
+        assert self.offset_jacobian is not None  # linearised
+        return self.d_pose + torch.einsum("jab,jb->ja", self.offset_jacobian, d_offset)
+
+    def world(self, d_shape: torch.Tensor | None, d_offset: torch.Tensor | None = None) -> torch.Tensor:
         """(V, 3) world vertices of the linearised body at the current changes."""
         assert self.rest is not None and self.jacobian is not None  # linearised
-        delta = self.d_pose.reshape(-1)
+        delta = self.pose_change(d_offset).reshape(-1)
         if d_shape is not None:
             delta = torch.cat([delta, d_shape])
         local = self.rest + (self.jacobian[..., : len(delta)] @ delta)
         rot = roma.rotvec_to_rotmat(self.rotation + self.d_rotation)
         return self.scale * local @ rot.T + self.translation + self.d_translation
 
-    def commit(self) -> None:
-        """Fold the changes into the estimate and zero them."""
+    def commit(self, d_offset: torch.Tensor | None) -> None:
+        """Fold the changes into the estimate and zero them (the shared offset's stays the caller's)."""
         with torch.no_grad():
-            self.pose += self.d_pose
+            self.pose += self.pose_change(d_offset)
+            self.own += self.d_pose
             self.rotation += self.d_rotation
             self.translation += self.d_translation
             for p in self.params():
@@ -285,11 +335,12 @@ def refine(
     shape: np.ndarray,
     config: FitConfig,
     refine_shape: bool = False,
+    refine_offset: bool = False,
 ) -> Result:
     """Refine ``fits`` to their scans ``targets`` with ``shape`` fixed or (``refine_shape``) one shape
-    refined jointly for all of them."""
+    refined jointly for all of them, and (``refine_offset``) one pose offset that they all share."""
     with one_thread():
-        return _refine(body, fits, targets, shape, config, refine_shape)
+        return _refine(body, fits, targets, shape, config, refine_shape, refine_offset)
 
 
 def _refine(
@@ -299,36 +350,45 @@ def _refine(
     shape: np.ndarray,
     config: FitConfig,
     refine_shape: bool,
+    refine_offset: bool,
 ) -> Result:
     valid = np.unique(body.faces[body.valid_faces])
     frames = [_Frame(fit, target) for fit, target in zip(fits, targets, strict=True)]
     shape0 = torch.as_tensor(shape, dtype=torch.float64)
     current_shape = shape0.clone()
     d_shape = torch.zeros_like(shape0, requires_grad=True) if refine_shape else None
+    offset = torch.zeros_like(frames[0].pose0)
+    d_offset = torch.zeros_like(offset, requires_grad=True) if refine_offset else None
     before = [data_residual(body, fit, shape, t, config) for fit, t in zip(fits, targets, strict=True)]
     iterations = 0
     for _ in range(config.rounds):
         for frame in frames:
             frame.rest, frame.jacobian = linearize(body, frame.pose, current_shape, refine_shape, config.step)
+            if d_offset is not None:
+                frame.offset_jacobian = offset_jacobian(frame.pose)
             with torch.no_grad():
                 world = frame.world(d_shape).float().numpy()
             frame.matches = _Correspondences(body, valid, world, frame.target, config)
             matched = len(frame.matches.vertex)
             if matched < config.min_matched * len(valid):
                 raise FitError(f"only {matched} of {len(valid)} body vertices match the scan")
-        iterations += _minimise(frames, d_shape, current_shape, shape0, config)
+        iterations += _minimise(frames, d_shape, current_shape, shape0, d_offset, offset, config)
         for frame in frames:
-            frame.commit()
-        if d_shape is not None:
-            with torch.no_grad():
+            frame.commit(d_offset)
+        with torch.no_grad():
+            if d_shape is not None:
                 current_shape = (current_shape + d_shape).clamp(0.0, 1.0)
                 d_shape.zero_()
+            if d_offset is not None:
+                offset += d_offset
+                d_offset.zero_()
     new_shape = current_shape.numpy().astype(np.float32)
     refined = [f.fit() for f in frames]
     if not all(np.isfinite(f.pose).all() and np.isfinite(f.translation).all() for f in refined):
         raise FitError("the refinement diverged (non-finite parameters)")
     after = [data_residual(body, fit, new_shape, t, config) for fit, t in zip(refined, targets, strict=True)]
-    return Result(refined, new_shape, before, after, iterations)
+    shared = offset.numpy().astype(np.float32) if refine_offset else None
+    return Result(refined, new_shape, before, after, iterations, shared)
 
 
 def _minimise(
@@ -336,10 +396,13 @@ def _minimise(
     d_shape: torch.Tensor | None,
     shape: torch.Tensor,
     shape0: torch.Tensor,
+    d_offset: torch.Tensor | None,
+    offset: torch.Tensor,
     config: FitConfig,
 ) -> int:
     """One round of L-BFGS on the linearised bodies with the round's correspondences; its iterations."""
-    params = [p for f in frames for p in f.params()] + ([d_shape] if d_shape is not None else [])
+    shared = [p for p in (d_shape, d_offset) if p is not None]
+    params = [p for f in frames for p in f.params()] + shared
     optimizer = torch.optim.LBFGS(
         params,
         lr=1.0,
@@ -355,13 +418,16 @@ def _minimise(
         energy = torch.zeros((), dtype=torch.float64)
         for f in frames:
             assert f.matches is not None  # found before each round
-            energy = energy + f.matches.cost(f.world(d_shape), config)
-            prior = ((f.pose + f.d_pose - f.pose0) ** 2).sum(dim=1).mean() / sigma_pose**2
+            energy = energy + f.matches.cost(f.world(d_shape, d_offset), config)
+            prior = ((f.own + f.d_pose) ** 2).sum(dim=1).mean() / sigma_pose**2
             energy = energy + config.pose_weight * prior
         energy = energy / len(frames)
         if d_shape is not None:
             change = ((shape + d_shape - shape0) ** 2).mean() / config.shape_sigma**2
             energy = energy + config.shape_weight * change
+        if d_offset is not None:
+            size = ((offset + d_offset) ** 2).sum(dim=1).mean() / sigma_pose**2
+            energy = energy + config.offset_weight * size
         energy.backward()
         return energy
 

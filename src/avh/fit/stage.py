@@ -3,15 +3,17 @@
 ```
 OUT/shape.json             the shared shape (as a capture's fits/shape.json)
 OUT/NNNNNN.json            per frame: the refined fit (as a capture's fits/NNNNNN.json)
-OUT/stats/shape.json       the shape step: its frames, residuals, seconds (written with shape.json)
+OUT/stats/shape.json       the shape step: its frames, residuals, the shared pose offset, seconds (written
+                           with shape.json)
 OUT/stats/NNNNNN.json      per frame: residual before/after, iterations, seconds, whether the refinement
                            was kept, ground-truth errors (written last: marks the frame done)
 OUT/fit.json               config, per-frame records, means
 ```
 
 First the shape: ``shape_frames`` frames spread over the capture (not known-broken ones) refine their
-poses and one shape jointly. Then every frame's pose, global rotation and translation are refined with
-that shape fixed, starting from the provided fit. A frame whose refinement fails or does not lower its
+poses, one shape and (``pose_offset``) one pose offset that every provided fit shares, jointly. Then every
+frame's pose, global rotation and translation are refined with that shape fixed, starting from the
+provided fit with the offset taken out. A frame whose refinement fails or does not lower its
 data residual keeps its provided fit (with the new shape) and says so. A rerun skips finished work.
 With ground truth (synthetic captures) each frame also records the mean and p95 vertex error (mm) of the
 posed body against the true posed body and the mean joint-angle error, for the provided fit (with the
@@ -51,7 +53,7 @@ from avh.capture.layout import (
 )
 from avh.capture.units import check_size
 from avh.errors import AvhError
-from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, refine
+from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, refine, with_offset
 from avh.geometry.meshio import load_scan
 from avh.parallel import ExecutorConfig, map_frames, one_thread
 from avh.resume import digest, files_digest, frame_done, open_stage, read_record
@@ -127,12 +129,32 @@ class Fitter:
         self.true_shape = read_shape(gt / "shape.json") if self.capture.has_ground_truth else None
 
     @functools.cached_property
-    def shape(self) -> np.ndarray:
-        """The shared shape: ``OUT/shape.json`` if a run made it from these inputs, else refined now
-        (:func:`fit_shape`)."""
+    def _shared(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The shared shape and pose offset: read back if a run made them from these inputs, else
+        refined now (:func:`fit_shape`)."""
         path, record = self.out / "shape.json", read_record(self.out / "stats" / "shape.json")
         done = path.is_file() and record is not None and record.get("inputs") == self.shape_inputs()
-        return read_shape(path) if done else fit_shape(self)
+        if not done:
+            return fit_shape(self)
+        assert record is not None
+        offset = record.get("pose_offset")
+        return read_shape(path), None if offset is None else np.asarray(offset, np.float32)
+
+    @property
+    def shape(self) -> np.ndarray:
+        """The shared shape (``OUT/shape.json``)."""
+        return self._shared[0]
+
+    @property
+    def offset(self) -> np.ndarray | None:
+        """The pose offset that the provided fits share, (J, 3) axis-angle, if the shape step found one."""
+        return self._shared[1]
+
+    def start(self, frame: int) -> FrameFit:
+        """Where a frame's refinement starts, and what its pose prior holds it to: the provided fit with
+        the shared pose offset taken out."""
+        provided = self.capture.fits[frame]
+        return provided if self.offset is None else with_offset(provided, self.offset)
 
     def shape_inputs(self) -> str:
         """The digest of what the shared shape depends on: settings, provided shape, the shape frames'
@@ -149,8 +171,8 @@ class Fitter:
             files = [self.capture.scans[frame].parent]
             if self.true_shape is not None:
                 files += [self.capture.ground_truth_dir() / "fits" / f"{frame_name(frame)}.json"]
-            provided = fit_record(self.capture.fits[frame])
-            self._inputs[frame] = digest([self.settings, self.shape, provided, files_digest(files)])
+            start = fit_record(self.start(frame))
+            self._inputs[frame] = digest([self.settings, self.shape, start, files_digest(files)])
         return self._inputs[frame]
 
     def stats_path(self, frame: int) -> Path:
@@ -168,14 +190,15 @@ class Fitter:
         return ScanTarget.from_mesh(scan, self.config.scan_samples, seed=frame)
 
     def fit(self, frame: int) -> dict[str, Any]:
-        """Refine one frame (or read its finished record); a failure keeps the provided fit."""
+        """Refine one frame (or read its finished record); a failure keeps the provided fit (with the
+        shared pose offset taken out)."""
         if self.done(frame):
             return read_json(self.stats_path(frame))
         start = time.perf_counter()
-        provided = self.capture.fits[frame]
+        provided, start_fit = self.capture.fits[frame], self.start(frame)
         record: dict[str, Any] = {"frame": frame, "inputs": self.inputs(frame)}
         try:
-            result = refine(self.body, [provided], [self.target(frame)], self.shape, self.config)
+            result = refine(self.body, [start_fit], [self.target(frame)], self.shape, self.config)
             before, after = result.residual_before[0], result.residual_after[0]
             kept = after < before
             record.update(
@@ -187,12 +210,12 @@ class Fitter:
             )
             if not kept:
                 record["reason"] = "the refinement did not lower the data residual"
-            fit = result.fits[0] if kept else provided
+            fit = result.fits[0] if kept else start_fit
             if self.true_shape is not None:
                 record["truth"] = self._truth(frame, provided, fit)
         except AvhError as exc:  # FitError included
             record.update(ok=False, refined=False, reason=str(exc))
-            fit = provided
+            fit = start_fit
         write_fit(self.out / f"{frame_name(frame)}.json", fit)
         record["seconds"] = time.perf_counter() - start
         write_json(self.stats_path(frame), record)
@@ -223,23 +246,25 @@ def shape_frames(capture: Capture, count: int) -> list[int]:
 UNITS_HINT = "import the scans again with avh capture import --units"
 
 
-def fit_shape(fitter: Fitter) -> np.ndarray:
-    """Refine the shared shape on a few frames (with their poses) and write it to OUT. A scan or a fitted
-    body that is not a person's size in metres is refused (:func:`avh.capture.units.check_size`)."""
+def fit_shape(fitter: Fitter) -> tuple[np.ndarray, np.ndarray | None]:
+    """Refine the shared shape and (``pose_offset``) the provided fits' shared pose offset on a few frames
+    (with their poses), write them to OUT and return them. A scan or a fitted body that is not a person's
+    size in metres is refused (:func:`avh.capture.units.check_size`)."""
     capture, config, out = fitter.capture, fitter.config, fitter.out
     frames = shape_frames(capture, config.shape_frames)
     first = (frames or capture.frames)[0]
     check_size(load_scan(capture.scans[first]).vertices, capture.scans[first], option=UNITS_HINT)
     record: dict[str, Any] = {"frames": frames, "provided": capture.shape, "inputs": fitter.shape_inputs()}
     start = time.perf_counter()
-    shape = capture.shape
+    shape, offset = capture.shape, None
     if not frames:
         record.update(refined=False, reason="no shape frames: kept the provided shape")
     else:
         fits = [capture.fits[f] for f in frames]
         try:
             wide = replace(config, clothes_tolerance=config.shape_clothes_tolerance)
-            result = refine(fitter.body, fits, [fitter.target(f) for f in frames], shape, wide, True)
+            targets = [fitter.target(f) for f in frames]
+            result = refine(fitter.body, fits, targets, shape, wide, True, config.pose_offset)
         except AvhError as exc:  # FitError included
             record.update(refined=False, reason=f"{exc}: kept the provided shape")
         else:
@@ -249,17 +274,21 @@ def fit_shape(fitter: Fitter) -> np.ndarray:
                 refined=kept, residual_before=before, residual_after=after, iterations=result.iterations
             )
             if kept:
-                shape = result.shape
+                shape, offset = result.shape, result.offset
             else:
                 record["reason"] = "the shared shape did not lower the data residual: kept the provided shape"
     fitted = posed_world(fitter.body, shape, capture.fits[first])
     check_size(fitted, f"{capture.root}: frame {first}'s fitted body", option=UNITS_HINT)
     record.update(shape=shape, seconds=time.perf_counter() - start)
+    if offset is not None:
+        record["pose_offset"] = offset
+        record["pose_offset_mean_deg"] = float(np.degrees(np.linalg.norm(offset, axis=1)).mean())
     if fitter.true_shape is not None:
         record["truth"] = _shape_truth(fitter.body, fitter.true_shape, capture.shape, shape)
     write_json(out / "stats" / "shape.json", record)
     write_shape(out / "shape.json", capture.body_model, shape)
-    return read_shape(out / "shape.json")  # as a rerun reads it back
+    # as a rerun reads them back
+    return read_shape(out / "shape.json"), None if offset is None else np.asarray(offset, np.float32)
 
 
 def _shape_truth(
