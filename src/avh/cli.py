@@ -310,12 +310,18 @@ def fit_cmd(stage: FitStageConfig, frames: FramesOption = "all") -> None:
         f"{stage.out}: {len(result.frames)} frames, {len(result.refined)} refined, "
         f"{len(result.kept_provided)} kept the provided fit, {result.mean_seconds:.1f} s per frame"
     )
-    if result.truth:
-        t = result.truth
+    t = result.truth
+    if "vertex_error_mean_mm_before" in t:
         typer.echo(
             f"against the ground truth: mean vertex error {t['vertex_error_mean_mm_before']:.2f} "
             f"-> {t['vertex_error_mean_mm_after']:.2f} mm, joint angle error "
             f"{t['joint_angle_error_deg_before']:.3f} -> {t['joint_angle_error_deg_after']:.3f}°"
+        )
+    if "shared_joint_error_deg_before" in t:
+        typer.echo(
+            f"joint error every frame shares {t['shared_joint_error_deg_before']:.3f} -> "
+            f"{t['shared_joint_error_deg_after']:.3f}°, the rest per frame "
+            f"{t['per_frame_joint_error_deg_before']:.3f} -> {t['per_frame_joint_error_deg_after']:.3f}°"
         )
 
 

@@ -28,6 +28,7 @@ from avh.fit.refine import (
     linearize,
     offset_jacobian,
     refine,
+    shared_pose_error_deg,
     with_offset,
 )
 from avh.fit.stage import FitStageConfig, RefinedFits
@@ -109,6 +110,8 @@ def test_refined_fits_are_closer_to_the_truth(fitted):
         assert record["ok"] and record["seconds"] > 0
         if record["refined"]:
             assert record["residual_after"] < record["residual_before"]
+    assert truth["shared_joint_error_deg_after"] < truth["shared_joint_error_deg_before"], truth
+    assert truth["per_frame_joint_error_deg_before"] > 0
     written = json.loads((out / "fit.json").read_text())
     assert written["config"]["shape_frames"] == 4 and written["truth"] == pytest.approx(truth)
 
@@ -320,3 +323,20 @@ def test_a_pose_offset_shared_by_the_frames_is_recovered(anny_body):
     rest = np.zeros(3, np.float32)
     left = _joint_errors([FrameFit(result.offset, rest, rest)], [FrameFit(-offset, rest, rest)], limbs)
     assert left < 0.5 * before, left
+
+
+def test_the_shared_pose_error_is_what_every_frame_shares():
+    truths = np.stack([_pose(seed, 20.0) for seed in range(5)])
+    offset = np.zeros((23, 3), np.float32)
+    offset[:, 2] = np.radians(2.0)
+    rest = np.zeros(3, np.float32)
+    shifted = np.stack([with_offset(FrameFit(p, rest, rest), offset).pose for p in truths])
+    shared, left = shared_pose_error_deg(shifted, truths)
+    assert shared == pytest.approx(2.0, abs=1e-3) and left < 1e-3
+    noise = _pose(9, 1.0)
+    signs = (1, -1, 1, -1, 0)  # an error that the frames do not share: its mean is zero
+    noisy = np.stack(
+        [with_offset(FrameFit(p, rest, rest), s * noise).pose for p, s in zip(truths, signs, strict=True)]
+    )
+    shared, left = shared_pose_error_deg(noisy, truths)
+    assert shared < 1e-3 and left > 0.5

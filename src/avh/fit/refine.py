@@ -214,6 +214,17 @@ def with_offset(fit: FrameFit, offset: np.ndarray) -> FrameFit:
     )
 
 
+def shared_pose_error_deg(poses: np.ndarray, truths: np.ndarray) -> tuple[float, float]:
+    """The part of (F, J, 3) axis-angle ``poses``' error against ``truths`` that every frame shares (the
+    mean over joints of |the frames' mean of rotvec(R Rᵀ_true)|) and what is left per frame (the mean
+    |rotvec(R Rᵀ_true) − that|), degrees."""
+    a, b = (roma.rotvec_to_rotmat(torch.as_tensor(p, dtype=torch.float64)) for p in (poses, truths))
+    errors = roma.rotmat_to_rotvec(a @ b.transpose(-1, -2))
+    shared = errors.mean(dim=0)
+    left = (errors - shared).norm(dim=-1).mean()
+    return math.degrees(float(shared.norm(dim=-1).mean())), math.degrees(float(left))
+
+
 def joint_angle_error_deg(pose: np.ndarray, truth: np.ndarray) -> float:
     """Mean geodesic angle (degrees) between two (J, 3) axis-angle poses."""
     a, b = (torch.as_tensor(p, dtype=torch.float64) for p in (pose, truth))

@@ -53,7 +53,14 @@ from avh.capture.layout import (
 )
 from avh.capture.units import check_size
 from avh.errors import AvhError
-from avh.fit.refine import FitConfig, ScanTarget, joint_angle_error_deg, refine, with_offset
+from avh.fit.refine import (
+    FitConfig,
+    ScanTarget,
+    joint_angle_error_deg,
+    refine,
+    shared_pose_error_deg,
+    with_offset,
+)
 from avh.geometry.meshio import load_scan
 from avh.parallel import ExecutorConfig, map_frames, one_thread
 from avh.resume import digest, files_digest, frame_done, open_stage, read_record
@@ -401,7 +408,7 @@ def _run(config: FitStageConfig, fitter: Fitter, chosen: list[int]) -> FitResult
         kept_provided={f: r["reason"] for f, r in records.items() if not r["refined"]},
         mean_seconds=float(np.mean([r["seconds"] for r in records.values()])) if records else 0.0,
         per_frame={str(f): r for f, r in records.items()},
-        truth=truth_means(records.values()),
+        truth=truth_means(records.values()) | shared_truth(fitter, chosen),
     )
     write_json(out / "fit.json", asdict(result))
     return result
@@ -422,6 +429,28 @@ def check_capture_upright(capture: Capture, body: BodyModel) -> None:
         world=native_world(body.up_axis),
     )
     check_fits_upright(motion, body, "import the capture again with avh capture import --world-up {axis}")
+
+
+def shared_truth(fitter: Fitter, frames: list[int]) -> dict[str, float]:
+    """The shared and the per-frame part of the joints' error against the truth (degrees,
+    :func:`~avh.fit.refine.shared_pose_error_deg`), provided and written, over the frames not known to be
+    broken (empty without ground truth)."""
+    capture = fitter.capture
+    good = [f for f in frames if f not in set(capture.broken_frames)]
+    if fitter.true_shape is None or not good:
+        return {}
+    truth = np.stack(
+        [read_fit(capture.ground_truth_dir() / "fits" / f"{frame_name(f)}.json").pose for f in good]
+    )
+    out = {}
+    for name, poses in (
+        ("before", [capture.fits[f].pose for f in good]),
+        ("after", [read_fit(fitter.out / f"{frame_name(f)}.json").pose for f in good]),
+    ):
+        shared, left = shared_pose_error_deg(np.stack(poses), truth)
+        out[f"shared_joint_error_deg_{name}"] = shared
+        out[f"per_frame_joint_error_deg_{name}"] = left
+    return out
 
 
 def truth_means(records: Iterable[dict[str, Any]]) -> dict[str, float]:
