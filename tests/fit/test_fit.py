@@ -340,3 +340,20 @@ def test_the_shared_pose_error_is_what_every_frame_shares():
     )
     shared, left = shared_pose_error_deg(noisy, truths)
     assert shared < 1e-3 and left > 0.5
+
+
+def test_without_the_pose_offset_each_frame_starts_from_its_provided_fit(tiny_capture, tmp_path, monkeypatch):
+    capture, _ = tiny_capture
+    seen = []
+    real = stage.refine
+
+    def spy(body, fits, targets, shape, config, refine_shape=False, refine_offset=False):
+        seen.append((refine_shape, refine_offset, fits[0].pose))
+        return real(body, fits, targets, shape, config, refine_shape, refine_offset)
+
+    monkeypatch.setattr(stage, "refine", spy)
+    config = FitConfig(shape_frames=1, rounds=1, iterations=2, pose_offset=False)
+    summary = fit_capture(capture, tmp_path / "fit", config, frames=[2])
+    assert [s[:2] for s in seen] == [(True, False), (False, False)]
+    assert np.array_equal(seen[1][2], read_capture(capture).fits[2].pose)
+    assert "pose_offset" not in summary["shape"]

@@ -13,11 +13,11 @@ OUT/fit.json               config, per-frame records, means
 First the shape: ``shape_frames`` frames spread over the capture (not known-broken ones) refine their
 poses, one shape and (``pose_offset``) one pose offset that every provided fit shares, jointly. Then every
 frame's pose, global rotation and translation are refined with that shape fixed, starting from the
-provided fit with the offset taken out. A frame whose refinement fails or does not lower its
-data residual keeps its provided fit (with the new shape) and says so. A rerun skips finished work.
-With ground truth (synthetic captures) each frame also records the mean and p95 vertex error (mm) of the
-posed body against the true posed body and the mean joint-angle error, for the provided fit (with the
-provided shape) and for the written one.
+provided fit with the offset taken out. A frame whose refinement fails or does not lower its data
+residual keeps that start (with the new shape) and says so. A rerun skips finished work. With ground
+truth (synthetic captures) each frame also records the mean and p95 vertex error (mm) of the posed body
+against the true posed body and the mean joint-angle error, for the provided fit (with the provided
+shape) and for the written one; ``fit.json`` also holds the joints' error that the frames share.
 
 :class:`RefinedFits` is the same refinement as a :class:`~avh.capture.fits.FitSource`: a frame is refined
 into OUT the first time a stage asks for its fit (bake on demand).
@@ -294,8 +294,7 @@ def fit_shape(fitter: Fitter) -> tuple[np.ndarray, np.ndarray | None]:
         record["truth"] = _shape_truth(fitter.body, fitter.true_shape, capture.shape, shape)
     write_json(out / "stats" / "shape.json", record)
     write_shape(out / "shape.json", capture.body_model, shape)
-    # as a rerun reads them back
-    return read_shape(out / "shape.json"), None if offset is None else np.asarray(offset, np.float32)
+    return read_shape(out / "shape.json"), offset  # the shape as a rerun reads it back
 
 
 def _shape_truth(
