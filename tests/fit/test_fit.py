@@ -25,6 +25,7 @@ from avh.fit.refine import (
     ScanTarget,
     _differences,
     _kernel,
+    joint_angle_error_deg,
     linearize,
     offset_jacobian,
     refine,
@@ -282,14 +283,12 @@ def test_the_offset_jacobian_matches_differences():
 
 
 def _joint_errors(fits, truths, joints) -> float:
-    """Mean angle (degrees) of R_fit R_trueᵀ over ``joints`` and frames."""
-    errors = []
-    for fit, truth in zip(fits, truths, strict=True):
-        a, b = (
-            roma.rotvec_to_rotmat(torch.as_tensor(f.pose[joints], dtype=torch.float64)) for f in (fit, truth)
+    """Mean angle (degrees) between fitted and true rotations of ``joints``, over the frames."""
+    return float(
+        np.mean(
+            [joint_angle_error_deg(f.pose[joints], t.pose[joints]) for f, t in zip(fits, truths, strict=True)]
         )
-        errors.append(np.degrees(roma.rotmat_to_rotvec(a @ b.transpose(-1, -2)).norm(dim=1).numpy()))
-    return float(np.mean(errors))
+    )
 
 
 def test_a_pose_offset_shared_by_the_frames_is_recovered(anny_body):
